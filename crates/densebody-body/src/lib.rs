@@ -1,0 +1,31 @@
+//! The parametric body model: types, loaders and linear blend skinning.
+//!
+//! Canonical frame (glTF): metres, right-handed, +Y up, the body faces +Z, the
+//! subject's left is +X. Every loader converts into this frame.
+//!
+//! Pose convention (SMPL style): each joint carries an axis-angle rotation in its
+//! parent's frame; in the rest pose (all zero) every joint frame is axis-aligned
+//! with the world. World transform of joint `c` is
+//! `G_c = G_parent(c) * [R_c | j_c - j_parent(c)]`, root `G_0 = [R_0 | j_0 + t]`.
+//! A vertex is skinned by `sum_c w_c * G_c * [I | -j_c] * v_shaped`.
+
+pub mod asset;
+pub mod bvh;
+pub mod error;
+pub mod lbs;
+pub mod model;
+pub mod pickle;
+pub mod rotation;
+pub mod smpl;
+
+pub use error::BodyError;
+pub use lbs::{Pose, Posed};
+pub use model::{BodyModel, JointSet, PoseDirs, Rig, SkinWeights, UvLayout, SMPL24_NAMES};
+
+/// The embedded default body model asset (converted from Anny 0.6.2, CC0 + Apache-2.0).
+pub const DEFAULT_ASSET: &[u8] = include_bytes!("../../../assets/body/anny_body.safetensors");
+
+/// Loads the embedded default body model.
+pub fn default_model() -> Result<BodyModel, BodyError> {
+    asset::load_bytes(DEFAULT_ASSET, "<embedded default body model>")
+}

@@ -1,0 +1,2 @@
+//! The `densebody` binary.
+fn main() {}

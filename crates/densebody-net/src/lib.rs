@@ -1,0 +1,1 @@
+//! The DenseBody CNN, losses, training, checkpoints, inference and fast CPU kernels

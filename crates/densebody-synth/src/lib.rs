@@ -1,0 +1,1 @@
+//! SURREAL-like synthetic samples: shapes, poses, camera, software rendering, shards

@@ -1,0 +1,1 @@
+//! UV layout raster tables, position maps, re-sampling, loss weight and part masks
