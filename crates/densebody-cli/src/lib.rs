@@ -3,6 +3,10 @@
 
 use std::fmt::Display;
 
+pub mod batch;
+pub mod photo;
+pub mod photo_frame;
+
 /// Process exit codes (documented in docs/cli.md).
 pub mod exit {
     /// Generic failure.
