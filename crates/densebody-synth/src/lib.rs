@@ -1,1 +1,29 @@
-//! SURREAL-like synthetic samples: shapes, poses, camera, software rendering, shards
+//! SURREAL-like synthetic samples for training and testing the DenseBody network.
+//!
+//! A sample is a photo-like RGB image of a shaped, posed body (software-rendered
+//! with clothing, hair, lights, background, occluders and camera degradations) and
+//! its ground truth: the UV position map in the crop frame (densebody_uvmap), the
+//! 24 SMPL-named joints in 3D (camera frame) and 2D (pixels), beta, theta and the
+//! camera. Sample `i` depends only on (seed, split, i). docs/dataset.md describes
+//! the on-disk format and the split.
+
+pub mod appearance;
+pub mod background;
+pub mod camera;
+pub mod config;
+pub mod degrade;
+pub mod error;
+pub mod pose;
+pub mod preview;
+pub mod raster;
+pub mod rng;
+pub mod roles;
+pub mod sample;
+pub mod shade;
+pub mod testmodel;
+
+pub use camera::{Camera, Crop};
+pub use config::{Split, SynthConfig};
+pub use error::SynthError;
+pub use pose::{MotionClip, PoseSources, ProceduralPoses};
+pub use sample::{sample_crop_frame, Sample, SampleMeta, Synthesizer, Workspace, SMPL24_PARENTS};

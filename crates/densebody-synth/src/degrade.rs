@@ -1,0 +1,128 @@
+//! Photo-like degradations: colour jitter, blur, sensor noise, JPEG re-encoding.
+
+use crate::error::SynthError;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// What was applied to one sample (recorded in its metadata).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Degradations {
+    pub brightness: f32,
+    pub contrast: f32,
+    pub saturation: f32,
+    pub blur_passes: u32,
+    pub noise_sigma: f32,
+    /// JPEG quality of the re-encode, 0 if none.
+    pub jpeg_quality: u8,
+}
+
+impl Degradations {
+    pub fn sample(rng: &mut impl Rng) -> Self {
+        Degradations {
+            brightness: rng.random_range(-0.12f32..0.12),
+            contrast: rng.random_range(0.75f32..1.25),
+            saturation: rng.random_range(0.6f32..1.3),
+            blur_passes: if rng.random::<f32>() < 0.3 { rng.random_range(1..3) } else { 0 },
+            noise_sigma: if rng.random::<f32>() < 0.5 { rng.random_range(0.005f32..0.03) } else { 0.0 },
+            jpeg_quality: if rng.random::<f32>() < 0.4 { rng.random_range(30..92) } else { 0 },
+        }
+    }
+
+    /// No change at all.
+    pub fn none() -> Self {
+        Degradations {
+            contrast: 1.0,
+            saturation: 1.0,
+            ..Default::default()
+        }
+    }
+}
+
+/// Separable [1 2 1] / 4 blur, clamped borders.
+fn blur121(rgb: &mut [f32], w: usize, h: usize, tmp: &mut Vec<f32>) {
+    tmp.clear();
+    tmp.resize(rgb.len(), 0.0);
+    for y in 0..h {
+        for x in 0..w {
+            let (l, r) = (x.saturating_sub(1), (x + 1).min(w - 1));
+            for k in 0..3 {
+                tmp[(y * w + x) * 3 + k] = 0.25 * rgb[(y * w + l) * 3 + k] + 0.5 * rgb[(y * w + x) * 3 + k] + 0.25 * rgb[(y * w + r) * 3 + k];
+            }
+        }
+    }
+    for y in 0..h {
+        let (u, d) = (y.saturating_sub(1), (y + 1).min(h - 1));
+        for x in 0..w {
+            for k in 0..3 {
+                rgb[(y * w + x) * 3 + k] = 0.25 * tmp[(u * w + x) * 3 + k] + 0.5 * tmp[(y * w + x) * 3 + k] + 0.25 * tmp[(d * w + x) * 3 + k];
+            }
+        }
+    }
+}
+
+/// Applies jitter, blur and noise to a float image and quantises it into `out`.
+pub fn apply_float(rgb: &mut [f32], w: usize, h: usize, d: &Degradations, noise_seed: u64, tmp: &mut Vec<f32>, out: &mut Vec<u8>) {
+    for _ in 0..d.blur_passes {
+        blur121(rgb, w, h, tmp);
+    }
+    // xorshift64* for noise: cheap, deterministic per sample.
+    let mut s = noise_seed | 1;
+    let mut next = move || {
+        s ^= s >> 12;
+        s ^= s << 25;
+        s ^= s >> 27;
+        ((s.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 40) as f32) * (1.0 / 16_777_216.0)
+    };
+    out.clear();
+    out.reserve(rgb.len());
+    for px in rgb.chunks_exact(3) {
+        let luma = 0.299 * px[0] + 0.587 * px[1] + 0.114 * px[2];
+        // A triangular-distributed sample (sum of two uniforms) approximates Gaussian noise.
+        let noise = if d.noise_sigma > 0.0 { (next() + next() - 1.0) * d.noise_sigma * 2.45 } else { 0.0 };
+        for &c in px {
+            let sat = luma + (c - luma) * d.saturation;
+            let v = (sat - 0.5) * d.contrast + 0.5 + d.brightness + noise;
+            out.push((v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8);
+        }
+    }
+}
+
+/// Re-encodes an RGB image as JPEG at `quality` and decodes it back (block artefacts).
+pub fn jpeg_roundtrip(rgb: &mut [u8], w: usize, h: usize, quality: u8) -> Result<(), SynthError> {
+    let mut buf = Vec::with_capacity(rgb.len() / 4);
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, quality)
+        .encode(rgb, w as u32, h as u32, image::ExtendedColorType::Rgb8)
+        .map_err(|e| SynthError::Config(format!("JPEG encode failed: {e}")))?;
+    let img = image::load_from_memory_with_format(&buf, image::ImageFormat::Jpeg)
+        .map_err(|e| SynthError::Config(format!("JPEG decode failed: {e}")))?
+        .into_rgb8();
+    if img.as_raw().len() != rgb.len() {
+        return Err(SynthError::Config("JPEG round trip changed the image size".into()));
+    }
+    rgb.copy_from_slice(img.as_raw());
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn identity_when_nothing_applied_and_jpeg_changes_pixels() {
+        let (w, h) = (16, 16);
+        let mut rgb: Vec<f32> = (0..w * h * 3).map(|i| ((i * 37) % 255) as f32 / 255.0).collect();
+        let orig: Vec<u8> = rgb.iter().map(|v| (v * 255.0 + 0.5) as u8).collect();
+        let (mut tmp, mut out) = (Vec::new(), Vec::new());
+        apply_float(&mut rgb, w, h, &Degradations::none(), 1, &mut tmp, &mut out);
+        assert_eq!(out, orig);
+        let mut j = out.clone();
+        jpeg_roundtrip(&mut j, w, h, 30).unwrap();
+        assert_ne!(j, out);
+        let d = Degradations {
+            blur_passes: 1,
+            ..Degradations::none()
+        };
+        apply_float(&mut rgb, w, h, &d, 1, &mut tmp, &mut out);
+        assert_ne!(out, orig);
+    }
+}

@@ -1,0 +1,292 @@
+//! One synthetic sample: shape + pose -> posed mesh -> camera and crop -> rendered
+//! photo-like image, plus its ground truth (UV position map, joints, parameters).
+
+use crate::appearance::{Outfit, RegionTable};
+use crate::background::{draw_background, draw_occluders, Canvas};
+use crate::camera::{sample_camera, Camera, Crop};
+use crate::config::{Split, SynthConfig};
+use crate::degrade::{apply_float, jpeg_roundtrip, Degradations};
+use crate::error::SynthError;
+use crate::pose::PoseSources;
+use crate::raster::{ScreenVertex, VisBuffer};
+use crate::rng::{SampleKey, Stream};
+use crate::shade::{antialias_silhouette, shade, vertex_normals, Lights, ShadeInputs};
+use densebody_body::BodyModel;
+use densebody_uvmap::{CropBox, CropFrame, Intrinsics, UvMapper};
+use rand::Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// Per-sample metadata and ground truth (one JSON line in a shard's meta.jsonl).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SampleMeta {
+    /// Sample index within (seed, split).
+    pub index: u64,
+    pub seed: u64,
+    pub split: Split,
+    /// Shape coefficients (K of them).
+    pub beta: Vec<f32>,
+    /// Name of the rig `theta` is for.
+    pub rig: String,
+    /// Per-joint axis-angle rotations of `rig` (model pose convention).
+    pub theta: Vec<[f32; 3]>,
+    /// "procedural" or "clip:NAME#FRAME".
+    pub pose_source: String,
+    /// The 24 SMPL-named joints, camera frame (OpenCV: x right, y down, z forward), metres.
+    pub joints_3d: Vec<[f32; 3]>,
+    /// The same joints projected into the sample image, pixels (pixel centres at +0.5).
+    pub joints_2d: Vec<[f32; 2]>,
+    pub camera: Camera,
+    pub crop: Crop,
+    /// Camera depth of the root joint (pelvis), metres: the map's z reference.
+    pub root_depth: f32,
+    pub background: String,
+    pub occluders: usize,
+    pub degradations: Degradations,
+}
+
+/// A generated sample.
+#[derive(Debug, Clone)]
+pub struct Sample {
+    /// RGB8, row-major HWC, `resolution` x `resolution`.
+    pub image: Vec<u8>,
+    pub resolution: usize,
+    /// UV position map, f32 HWC, `map_resolution` x `map_resolution` x 3, crop frame
+    /// (densebody_uvmap::crop): x, y in [-1, 1] over the image, z relative to the root.
+    pub map: Vec<f32>,
+    pub map_resolution: usize,
+    pub meta: SampleMeta,
+}
+
+/// Reusable buffers of one worker (no per-sample allocation of the large arrays).
+#[derive(Default)]
+pub struct Workspace {
+    vis: Option<VisBuffer>,
+    screen: Vec<ScreenVertex>,
+    cam_verts: Vec<[f32; 3]>,
+    normals: Vec<[f32; 3]>,
+    materials: Vec<u8>,
+    rgb: Vec<f32>,
+    tmp: Vec<f32>,
+}
+
+/// Generates samples for one body model and configuration. Immutable and shareable.
+pub struct Synthesizer {
+    model: Arc<BodyModel>,
+    config: SynthConfig,
+    poses: PoseSources,
+    regions: RegionTable,
+    mapper: Arc<UvMapper>,
+}
+
+/// Parents of the 24 SMPL-named joints (for drawing skeletons).
+pub const SMPL24_PARENTS: [i8; 24] = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21];
+
+impl Synthesizer {
+    /// Prepares a synthesizer. Clips must be retargeted to the rig of the model's
+    /// 24 SMPL-named joints (their ground-truth joints come from that rig).
+    pub fn new(model: Arc<BodyModel>, config: SynthConfig, poses: PoseSources) -> Result<Self, SynthError> {
+        config.validate()?;
+        let mapper = UvMapper::for_model(&model, config.map_resolution).map_err(|e| SynthError::Model {
+            model: model.name.clone(),
+            problem: format!("UV tables: {e}"),
+        })?;
+        Self::with_mapper(model, config, poses, Arc::new(mapper))
+    }
+
+    /// Like [`Synthesizer::new`] with prebuilt UV tables (their resolution wins).
+    pub fn with_mapper(model: Arc<BodyModel>, mut config: SynthConfig, poses: PoseSources, mapper: Arc<UvMapper>) -> Result<Self, SynthError> {
+        config.map_resolution = mapper.resolution();
+        config.validate()?;
+        if model.smpl24.names.len() != 24 {
+            return Err(SynthError::Model {
+                model: model.name.clone(),
+                problem: format!("has {} SMPL-named joints, expected 24", model.smpl24.names.len()),
+            });
+        }
+        if mapper.raster.num_vertices != model.num_vertices() {
+            return Err(SynthError::Model {
+                model: model.name.clone(),
+                problem: "UV tables were built for another mesh".into(),
+            });
+        }
+        for c in &poses.clips {
+            if c.rig != model.smpl24.rig {
+                return Err(SynthError::Config(format!(
+                    "clip '{}' is for rig {}, but the 24 SMPL joints come from rig {}",
+                    c.name, c.rig, model.smpl24.rig
+                )));
+            }
+        }
+        if poses.procedural.rig() != model.smpl24.rig {
+            return Err(SynthError::Config("procedural poses must use the rig of the 24 SMPL joints".into()));
+        }
+        let regions = RegionTable::new(&model)?;
+        Ok(Synthesizer {
+            model,
+            config,
+            poses,
+            regions,
+            mapper,
+        })
+    }
+
+    pub fn config(&self) -> &SynthConfig {
+        &self.config
+    }
+
+    pub fn model(&self) -> &BodyModel {
+        &self.model
+    }
+
+    pub fn mapper(&self) -> &UvMapper {
+        &self.mapper
+    }
+
+    pub fn poses(&self) -> &PoseSources {
+        &self.poses
+    }
+
+    /// Generates sample `index` of (seed, split) with fresh buffers.
+    pub fn generate(&self, seed: u64, split: Split, index: u64) -> Result<Sample, SynthError> {
+        self.generate_with(SampleKey { seed, split, index }, &mut Workspace::default())
+    }
+
+    /// Generates one sample reusing `ws`. The result depends only on `key`.
+    pub fn generate_with(&self, key: SampleKey, ws: &mut Workspace) -> Result<Sample, SynthError> {
+        let model = &*self.model;
+        let cfg = &self.config;
+        let res = cfg.resolution;
+
+        let mut rng = key.rng(Stream::Shape);
+        let normal = Normal::new(0.0f32, cfg.beta_sd.max(1e-6)).map_err(|e| SynthError::Config(e.to_string()))?;
+        let beta: Vec<f32> = (0..model.num_shapes).map(|_| normal.sample(&mut rng).clamp(-cfg.beta_clip, cfg.beta_clip)).collect();
+
+        let mut rng = key.rng(Stream::Pose);
+        let sampled = self.poses.sample(key.split, cfg.clip_probability, &mut rng);
+        let posed = model.pose(sampled.rig, &beta, &sampled.pose)?;
+        let joints24 = model.smpl24_joints(&posed.joints);
+
+        let mut rng = key.rng(Stream::Camera);
+        let (camera, crop) = sample_camera(&posed.vertices, res, cfg.margin, key.split, &mut rng);
+
+        ws.cam_verts.clear();
+        ws.cam_verts.extend(posed.vertices.iter().map(|&v| camera.to_camera(v)));
+        ws.screen.clear();
+        ws.screen.extend(ws.cam_verts.iter().map(|&p| {
+            let q = camera.project(p);
+            ScreenVertex { x: q[0], y: q[1], inv_z: 1.0 / p[2] }
+        }));
+        let vis = ws.vis.get_or_insert_with(|| VisBuffer::new(res, res));
+        vis.reset(res, res);
+        vis.draw(&ws.screen, &model.faces, true);
+        vertex_normals(&ws.cam_verts, &model.faces, &mut ws.normals);
+
+        let mut rng = key.rng(Stream::Appearance);
+        let outfit = Outfit::sample(&mut rng);
+        let lights = Lights::sample(&mut rng);
+        outfit.assign(&self.regions, &mut ws.materials);
+
+        ws.rgb.clear();
+        ws.rgb.resize(res * res * 3, 0.0);
+        let mut canvas = Canvas {
+            width: res,
+            height: res,
+            rgb: &mut ws.rgb,
+        };
+        let mut rng = key.rng(Stream::Background);
+        let floor_y = posed.vertices.iter().map(|v| v[1]).fold(f32::MAX, f32::min);
+        let background = draw_background(&mut canvas, &camera, floor_y, &mut rng);
+        shade(
+            &mut canvas,
+            &ShadeInputs {
+                vis,
+                screen: &ws.screen,
+                cam_verts: &ws.cam_verts,
+                normals: &ws.normals,
+                pattern_coords: &model.template,
+                materials: &ws.materials,
+                faces: &model.faces,
+                outfit: &outfit,
+                lights: &lights,
+            },
+        );
+        antialias_silhouette(&mut canvas, vis, &mut ws.tmp);
+
+        let mut rng = key.rng(Stream::Occluder);
+        let mut occluders = 0;
+        if rng.random::<f32>() < cfg.occluder_probability {
+            let mut bbox = [f32::MAX, f32::MAX, f32::MIN, f32::MIN];
+            for s in &ws.screen {
+                bbox = [bbox[0].min(s.x), bbox[1].min(s.y), bbox[2].max(s.x), bbox[3].max(s.y)];
+            }
+            occluders = draw_occluders(&mut canvas, bbox, &mut rng);
+        }
+
+        let mut rng = key.rng(Stream::Degrade);
+        let degradations = if cfg.degrade { Degradations::sample(&mut rng) } else { Degradations::none() };
+        let mut image = Vec::new();
+        apply_float(&mut ws.rgb, res, res, &degradations, rng.random(), &mut ws.tmp, &mut image);
+        if degradations.jpeg_quality > 0 {
+            jpeg_roundtrip(&mut image, res, res, degradations.jpeg_quality)?;
+        }
+
+        let joints_3d: Vec<[f32; 3]> = joints24.iter().map(|&j| camera.to_camera(j)).collect();
+        let joints_2d: Vec<[f32; 2]> = joints_3d.iter().map(|&j| camera.project(j)).collect();
+        let root_depth = joints_3d[0][2];
+        let frame = self.crop_frame(&camera, root_depth)?;
+        let crop_verts = frame.points_to_map(&ws.cam_verts).map_err(|e| SynthError::Config(format!("crop frame: {e}")))?;
+        let map = self.mapper.render(&crop_verts).map_err(|e| SynthError::Config(format!("position map: {e}")))?;
+
+        let rig_name = model.rigs[sampled.rig].name.clone();
+        Ok(Sample {
+            image,
+            resolution: res,
+            map,
+            map_resolution: self.mapper.resolution(),
+            meta: SampleMeta {
+                index: key.index,
+                seed: key.seed,
+                split: key.split,
+                beta,
+                rig: rig_name,
+                theta: sampled.pose.rotations,
+                pose_source: sampled.source,
+                joints_3d,
+                joints_2d,
+                camera,
+                crop,
+                root_depth,
+                background: background.to_string(),
+                occluders,
+                degradations,
+            },
+        })
+    }
+
+    /// The crop frame of a sample: the sample image is the crop (box = whole image).
+    pub fn crop_frame(&self, camera: &Camera, root_depth: f32) -> Result<CropFrame, SynthError> {
+        sample_crop_frame(camera, root_depth)
+    }
+}
+
+/// The crop frame (densebody_uvmap) of a sample from its metadata.
+pub fn sample_crop_frame(camera: &Camera, root_depth: f32) -> Result<CropFrame, SynthError> {
+    CropFrame::new(
+        Intrinsics {
+            fx: camera.fx,
+            fy: camera.fy,
+            cx: camera.cx,
+            cy: camera.cy,
+        },
+        CropBox {
+            x: 0.0,
+            y: 0.0,
+            width: camera.width as f32,
+            height: camera.height as f32,
+        },
+        root_depth,
+    )
+    .map_err(|e| SynthError::Config(format!("crop frame: {e}")))
+}
