@@ -17,6 +17,8 @@ pub mod model;
 pub mod pickle;
 pub mod rotation;
 pub mod smpl;
+pub mod smpl_uv;
+pub mod validate;
 
 pub use error::BodyError;
 pub use lbs::{Pose, Posed};
