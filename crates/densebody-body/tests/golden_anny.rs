@@ -23,15 +23,25 @@ struct Case {
 }
 
 fn f32s(st: &SafeTensors, name: &str) -> Vec<f32> {
-    let t = st.tensor(name).unwrap_or_else(|e| panic!("fixture tensor {name}: {e}"));
+    let t = st
+        .tensor(name)
+        .unwrap_or_else(|e| panic!("fixture tensor {name}: {e}"));
     assert_eq!(t.dtype(), Dtype::F32, "{name}");
-    t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()
+    t.data()
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect()
 }
 
 fn u32s(st: &SafeTensors, name: &str) -> Vec<u32> {
-    let t = st.tensor(name).unwrap_or_else(|e| panic!("fixture tensor {name}: {e}"));
+    let t = st
+        .tensor(name)
+        .unwrap_or_else(|e| panic!("fixture tensor {name}: {e}"));
     assert_eq!(t.dtype(), Dtype::U32, "{name}");
-    t.data().chunks_exact(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()
+    t.data()
+        .chunks_exact(4)
+        .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect()
 }
 
 fn triples(v: Vec<f32>) -> Vec<[f32; 3]> {
@@ -41,7 +51,11 @@ fn triples(v: Vec<f32>) -> Vec<[f32; 3]> {
 fn load_cases() -> Vec<Case> {
     let st = SafeTensors::deserialize(FIXTURES).expect("fixture file is valid safetensors");
     let (_, meta) = SafeTensors::read_metadata(FIXTURES).expect("fixture header");
-    let json = meta.metadata().as_ref().and_then(|m| m.get("golden")).expect("fixture metadata 'golden'");
+    let json = meta
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get("golden"))
+        .expect("fixture metadata 'golden'");
     let meta: serde_json::Value = serde_json::from_str(json).expect("fixture metadata JSON");
     meta["cases"]
         .as_array()
@@ -70,20 +84,34 @@ fn dist(a: [f32; 3], b: [f32; 3]) -> f32 {
 
 /// Largest vertex and joint error (metres) of our posing against one fixture case.
 fn case_error(model: &BodyModel, case: &Case, theta: &[[f32; 3]]) -> (f32, f32) {
-    let rig = model.rig_index(&case.rig).unwrap_or_else(|| panic!("{}: rig '{}' missing", case.name, case.rig));
+    let rig = model
+        .rig_index(&case.rig)
+        .unwrap_or_else(|| panic!("{}: rig '{}' missing", case.name, case.rig));
     let pose = Pose {
         rotations: theta.to_vec(),
         translation: case.translation,
     };
-    let posed = model.pose(rig, &case.beta, &pose).unwrap_or_else(|e| panic!("{}: {e}", case.name));
+    let posed = model
+        .pose(rig, &case.beta, &pose)
+        .unwrap_or_else(|e| panic!("{}: {e}", case.name));
     let v_err = case
         .vertex_ids
         .iter()
         .zip(&case.vertices)
         .map(|(&i, &want)| dist(posed.vertices[i as usize], want))
         .fold(0.0f32, f32::max);
-    assert_eq!(posed.joints.len(), case.joints.len(), "{}: joint count", case.name);
-    let j_err = posed.joints.iter().zip(&case.joints).map(|(&a, &b)| dist(a, b)).fold(0.0f32, f32::max);
+    assert_eq!(
+        posed.joints.len(),
+        case.joints.len(),
+        "{}: joint count",
+        case.name
+    );
+    let j_err = posed
+        .joints
+        .iter()
+        .zip(&case.joints)
+        .map(|(&a, &b)| dist(a, b))
+        .fold(0.0f32, f32::max);
     (v_err, j_err)
 }
 
@@ -92,12 +120,25 @@ fn embedded_model_reproduces_anny_posing() {
     let model = default_model().expect("embedded model loads");
     let cases = load_cases();
     for rig in ["mixamo", "body"] {
-        assert!(cases.iter().any(|c| c.rig == rig), "no fixture for rig {rig}");
+        assert!(
+            cases.iter().any(|c| c.rig == rig),
+            "no fixture for rig {rig}"
+        );
     }
     for case in &cases {
-        assert_eq!(case.beta.len(), model.num_shapes, "{}: beta length", case.name);
+        assert_eq!(
+            case.beta.len(),
+            model.num_shapes,
+            "{}: beta length",
+            case.name
+        );
         let (v_err, j_err) = case_error(&model, case, &case.theta);
-        println!("{}: max vertex error {:.4} mm, max joint error {:.4} mm", case.name, v_err * 1e3, j_err * 1e3);
+        println!(
+            "{}: max vertex error {:.4} mm, max joint error {:.4} mm",
+            case.name,
+            v_err * 1e3,
+            j_err * 1e3
+        );
         assert!(v_err < TOLERANCE_M, "{}: vertex error {v_err} m", case.name);
         assert!(j_err < TOLERANCE_M, "{}: joint error {j_err} m", case.name);
     }
@@ -107,13 +148,23 @@ fn embedded_model_reproduces_anny_posing() {
 fn perturbed_pose_is_detected() {
     // The comparison must be sensitive: a 0.05 rad change of one elbow-level joint fails it.
     let model = default_model().expect("embedded model loads");
-    let case = load_cases().into_iter().find(|c| c.rig == "mixamo").expect("a mixamo case");
+    let case = load_cases()
+        .into_iter()
+        .find(|c| c.rig == "mixamo")
+        .expect("a mixamo case");
     let rig = &model.rigs[model.rig_index("mixamo").expect("mixamo rig")];
-    let j = rig.joint_names.iter().position(|n| n == "mixamorig:LeftForeArm").expect("LeftForeArm");
+    let j = rig
+        .joint_names
+        .iter()
+        .position(|n| n == "mixamorig:LeftForeArm")
+        .expect("LeftForeArm");
     let mut theta = case.theta.clone();
     theta[j][0] += 0.05;
     let (v_err, _) = case_error(&model, &case, &theta);
-    assert!(v_err > 10.0 * TOLERANCE_M, "perturbation went unnoticed: {v_err} m");
+    assert!(
+        v_err > 10.0 * TOLERANCE_M,
+        "perturbation went unnoticed: {v_err} m"
+    );
 }
 
 #[test]
@@ -141,16 +192,28 @@ fn embedded_model_structure() {
     let mirror = m.mirror.as_ref().expect("mirror table");
     let mut worst = 0.0f32;
     for (v, &w) in mirror.iter().enumerate() {
-        assert_eq!(mirror[w as usize] as usize, v, "mirror is not an involution at {v}");
+        assert_eq!(
+            mirror[w as usize] as usize, v,
+            "mirror is not an involution at {v}"
+        );
         let (p, q) = (m.template[v], m.template[w as usize]);
         worst = worst.max(dist(p, [-q[0], q[1], q[2]]));
     }
     assert!(worst < 0.005, "mirror error {worst} m");
     // Frame: subject's left hand at +X, head on top.
     let centre = |part: &str| {
-        let p = m.part_names.iter().position(|n| n == part).expect("part name") as u8;
+        let p = m
+            .part_names
+            .iter()
+            .position(|n| n == part)
+            .expect("part name") as u8;
         let (mut s, mut n) = ([0.0f32; 3], 0.0f32);
-        for (x, _) in m.template.iter().zip(&m.vertex_part).filter(|(_, &l)| l == p) {
+        for (x, _) in m
+            .template
+            .iter()
+            .zip(&m.vertex_part)
+            .filter(|(_, &l)| l == p)
+        {
             s = [s[0] + x[0], s[1] + x[1], s[2] + x[2]];
             n += 1.0;
         }
@@ -171,15 +234,27 @@ fn smpl24_joints_are_plausible() {
     let at = |n: &str| j[SMPL24_NAMES.iter().position(|s| *s == n).expect("name")];
     let chain = ["pelvis", "spine1", "spine2", "spine3", "neck", "head"];
     for w in chain.windows(2) {
-        assert!(at(w[1])[1] > at(w[0])[1] + 0.02, "{} not above {}", w[1], w[0]);
+        assert!(
+            at(w[1])[1] > at(w[0])[1] + 0.02,
+            "{} not above {}",
+            w[1],
+            w[0]
+        );
     }
-    for part in ["hip", "knee", "ankle", "foot", "collar", "shoulder", "elbow", "wrist", "hand"] {
+    for part in [
+        "hip", "knee", "ankle", "foot", "collar", "shoulder", "elbow", "wrist", "hand",
+    ] {
         let (l, r) = (at(&format!("left_{part}")), at(&format!("right_{part}")));
         assert!(l[0] > 0.0 && r[0] < 0.0, "{part}: left must be +X");
-        assert!(dist(l, [-r[0], r[1], r[2]]) < 0.005, "{part}: not symmetric");
+        assert!(
+            dist(l, [-r[0], r[1], r[2]]) < 0.005,
+            "{part}: not symmetric"
+        );
     }
     // A-pose arm chain goes outwards and down; the toes are in front of the ankles.
-    assert!(at("left_wrist")[0] > at("left_elbow")[0] && at("left_elbow")[0] > at("left_shoulder")[0]);
+    assert!(
+        at("left_wrist")[0] > at("left_elbow")[0] && at("left_elbow")[0] > at("left_shoulder")[0]
+    );
     assert!(at("left_wrist")[1] < at("left_shoulder")[1]);
     assert!(at("left_foot")[2] > at("left_ankle")[2] + 0.05);
 }
