@@ -6,6 +6,9 @@ use std::fmt::Display;
 pub mod batch;
 pub mod photo;
 pub mod photo_frame;
+pub mod photo_preview;
+pub mod pipeline;
+pub mod pipeline_export;
 
 /// Process exit codes (documented in docs/cli.md).
 pub mod exit {

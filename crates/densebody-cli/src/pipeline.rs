@@ -1,0 +1,352 @@
+//! The photo-to-avatar pipeline shared by `densebody reconstruct` and `batch`:
+//! photo -> framing + crop -> network map -> re-sampled vertices -> body fit ->
+//! export. [`Pipeline`] holds what is loaded once (network, body model, UV tables)
+//! and is shared by the batch's worker threads.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use densebody_body::BodyModel;
+use image::RgbImage;
+
+use crate::photo::{load_photo, CropBox, Photo, PhotoLimits};
+use crate::photo_frame::{self, FrameError, NormBox};
+use crate::{bad_input, CliError};
+
+/// An output file format, chosen by extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    Glb,
+    Gltf,
+    Usda,
+    Obj,
+    Json,
+}
+
+impl Format {
+    pub const ALL: [Format; 5] = [
+        Format::Glb,
+        Format::Gltf,
+        Format::Usda,
+        Format::Obj,
+        Format::Json,
+    ];
+
+    pub fn extension(self) -> &'static str {
+        match self {
+            Format::Glb => "glb",
+            Format::Gltf => "gltf",
+            Format::Usda => "usda",
+            Format::Obj => "obj",
+            Format::Json => "json",
+        }
+    }
+
+    /// Parses a format name (`glb`, `usda`, ...; case-insensitive).
+    pub fn from_name(name: &str) -> Result<Format, CliError> {
+        Format::ALL
+            .into_iter()
+            .find(|f| f.extension().eq_ignore_ascii_case(name.trim()))
+            .ok_or_else(|| CliError {
+                code: crate::exit::USAGE,
+                message: format!(
+                    "unknown output format {name:?} (expected one of glb, gltf, usda, obj, json)"
+                ),
+            })
+    }
+
+    /// The format of an output path, from its extension.
+    pub fn from_path(path: &Path) -> Result<Format, CliError> {
+        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+        Format::from_name(ext).map_err(|_| CliError {
+            code: crate::exit::USAGE,
+            message: format!(
+                "cannot tell the output format of {}: use .glb, .gltf, .usda, .obj or .json",
+                path.display()
+            ),
+        })
+    }
+}
+
+/// Where the network and body model come from.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct PipelineOptions {
+    /// Network weights (.safetensors). Default: $DENSEBODY_WEIGHTS, else the weights
+    /// installed next to the binary (share/densebody/densebody_net.safetensors), else
+    /// the repository's assets/net/densebody_net.safetensors.
+    #[arg(long, value_name = "W.safetensors")]
+    pub weights: Option<PathBuf>,
+    /// Body model (.safetensors asset, SMPL .npz/.pkl); default: the embedded model.
+    #[arg(long, value_name = "MODEL")]
+    pub body: Option<PathBuf>,
+}
+
+/// How the avatar is exported.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ReconstructOptions {
+    /// Skeleton of the exported avatar: mixamo, game-engine, cmu or full.
+    #[arg(long, default_value = "full")]
+    pub rig: String,
+    /// Rest pose of the exported skeleton: fitted (the photo's pose), a (A-pose) or t (T-pose).
+    #[arg(long, default_value = "fitted")]
+    pub rest_pose: String,
+    /// Export the shape basis as blend shapes (shape keys).
+    #[arg(long)]
+    pub shape_keys: bool,
+    /// Project the photo onto the mesh as its texture.
+    #[arg(long)]
+    pub texture: bool,
+}
+
+/// A fit residual (mm) above which the result is reported as poor.
+pub const POOR_RESIDUAL_MM: f64 = 40.0;
+
+/// What one reconstruction produced, besides its files.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// The crop of the final network pass, photo pixels.
+    pub crop: CropBox,
+    /// The crop of the locating pass (None with --bbox).
+    pub first_pass: Option<CropBox>,
+    /// Mean fitted-to-predicted vertex distance, millimetres.
+    pub fit_residual_mm: f64,
+    /// Non-fatal problems, e.g. a poor fit.
+    pub warnings: Vec<String>,
+}
+
+/// Looks for the default network weights; the list of places tried goes into the error.
+pub fn default_weights() -> Result<PathBuf, Vec<PathBuf>> {
+    let mut tried = Vec::new();
+    if let Some(p) = std::env::var_os("DENSEBODY_WEIGHTS") {
+        return Ok(PathBuf::from(p));
+    }
+    if let Some(dir) = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(Path::to_path_buf))
+    {
+        tried.push(dir.join("../share/densebody/densebody_net.safetensors"));
+    }
+    tried.push(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/net/densebody_net.safetensors"),
+    );
+    match tried.iter().find(|p| p.is_file()) {
+        Some(p) => Ok(p.clone()),
+        None => Err(tried),
+    }
+}
+
+/// Everything loaded once per run.
+pub struct Pipeline {
+    model: &'static BodyModel,
+    fit_model: densebody_fit::FitModel<'static>,
+    mapper: densebody_uvmap::UvMapper,
+    net: densebody_net::InferNet,
+    resolution: u32,
+    weights_path: PathBuf,
+    /// Bounds on input photos.
+    pub limits: PhotoLimits,
+}
+
+impl Pipeline {
+    /// Loads the body model, the network weights and the UV tables.
+    pub fn load(opts: &PipelineOptions) -> anyhow::Result<Pipeline> {
+        let model = match &opts.body {
+            Some(p) => BodyModel::load(p).map_err(bad_input)?,
+            None => densebody_body::default_model()
+                .context("the embedded body model cannot be loaded")?,
+        };
+        let weights_path = match &opts.weights {
+            Some(p) => p.clone(),
+            None => default_weights().map_err(|tried| {
+                let list: Vec<String> = tried.iter().map(|p| p.display().to_string()).collect();
+                anyhow::anyhow!(
+                    "no network weights found (looked for $DENSEBODY_WEIGHTS and {}): pass --weights W.safetensors",
+                    list.join(", ")
+                )
+            })?,
+        };
+        if !weights_path.is_file() {
+            return Err(bad_input(format!(
+                "network weights {} do not exist or are not a file",
+                weights_path.display()
+            )));
+        }
+        let net = densebody_net::DenseBodyNet::load(&weights_path).map_err(bad_input)?;
+        let resolution = net.cfg.resolution;
+        // The model lives for the whole process; leaking it lets the prepared fitting
+        // model borrow it without a self-referential struct.
+        let model: &'static BodyModel = Box::leak(Box::new(model));
+        let mapper = densebody_uvmap::UvMapper::for_model(model, resolution).map_err(|e| {
+            bad_input(format!(
+                "network weights {} do not fit body model {}: {e}",
+                weights_path.display(),
+                model.name
+            ))
+        })?;
+        let fit_model = densebody_fit::FitModel::new(model)
+            .map_err(|e| bad_input(format!("body model {}: {e}", model.name)))?;
+        let resolution = u32::try_from(resolution).context("network resolution out of range")?;
+        Ok(Pipeline {
+            model,
+            fit_model,
+            mapper,
+            net: net.to_inference(),
+            resolution,
+            weights_path,
+            limits: PhotoLimits::default(),
+        })
+    }
+
+    /// The body model in use.
+    pub fn model(&self) -> &BodyModel {
+        self.model
+    }
+
+    /// Network input and map resolution.
+    pub fn resolution(&self) -> u32 {
+        self.resolution
+    }
+
+    /// One network pass: crop pixels in, position map (R x R x 3, HWC) out.
+    pub fn predict(&self, crop: &RgbImage) -> anyhow::Result<Vec<f32>> {
+        let r = self.resolution as usize;
+        let input = net_input(crop);
+        let x = densebody_net::Tensor::from_vec(1, r, r, 3, input)?;
+        let y = self.net.run(&x).with_context(|| {
+            format!(
+                "network inference with {} failed",
+                self.weights_path.display()
+            )
+        })?;
+        Ok(y.data)
+    }
+
+    /// The map-frame x, y of the map's body pixels (for framing).
+    fn body_extent(&self, map: &[f32]) -> Option<NormBox> {
+        let raster = &self.mapper.raster;
+        let pts = (0..raster.num_pixels())
+            .filter(|&p| raster.in_support(p))
+            .map(|p| [map[3 * p], map[3 * p + 1]]);
+        photo_frame::xy_extent(pts)
+    }
+
+    /// Counts non-finite values on the map's support (a broken network or input).
+    fn non_finite(&self, map: &[f32]) -> usize {
+        let raster = &self.mapper.raster;
+        (0..raster.num_pixels())
+            .filter(|&p| {
+                raster.in_support(p) && !map[3 * p..3 * p + 3].iter().all(|v| v.is_finite())
+            })
+            .count()
+    }
+
+    /// Reads `path` and reconstructs it (see [`Pipeline::reconstruct`]).
+    pub fn reconstruct_file(
+        &self,
+        path: &Path,
+        opts: &ReconstructOptions,
+        bbox: Option<[f64; 4]>,
+        outputs: &[(PathBuf, Format)],
+        preview: Option<&Path>,
+    ) -> anyhow::Result<Outcome> {
+        let photo = load_photo(path, &self.limits).map_err(bad_input)?;
+        self.reconstruct(&photo, opts, bbox, outputs, preview)
+    }
+
+    /// Frames, predicts, fits and writes each `(path, format)` of `outputs` (the paths
+    /// are written directly: callers pass temp names and rename).
+    pub fn reconstruct(
+        &self,
+        photo: &Photo,
+        opts: &ReconstructOptions,
+        bbox: Option<[f64; 4]>,
+        outputs: &[(PathBuf, Format)],
+        preview: Option<&Path>,
+    ) -> anyhow::Result<Outcome> {
+        let name = photo.path.display().to_string();
+        let predict =
+            |crop: &RgbImage| -> Result<Vec<f32>, Box<dyn std::error::Error + Send + Sync>> {
+                let map = self
+                    .predict(crop)
+                    .map_err(|e| -> Box<dyn std::error::Error + Send + Sync> { e.into() })?;
+                let bad = self.non_finite(&map);
+                if bad > 0 {
+                    return Err(format!(
+                        "the network predicted {bad} non-finite (NaN/inf) map pixels for {name}"
+                    )
+                    .into());
+                }
+                Ok(map)
+            };
+        let extent = |m: &Vec<f32>| self.body_extent(m);
+        let res = self.resolution;
+        let framed = match bbox {
+            Some(b) => photo_frame::frame_with_box(
+                &photo.rgb,
+                b,
+                res,
+                photo_frame::DEFAULT_MARGIN,
+                &name,
+                predict,
+                extent,
+            ),
+            None => photo_frame::auto_frame(
+                &photo.rgb,
+                res,
+                photo_frame::DEFAULT_MARGIN,
+                &name,
+                predict,
+                extent,
+            ),
+        }
+        .map_err(|e| match e {
+            FrameError::NoPerson { .. } => bad_input(e),
+            other => anyhow::anyhow!("{other}"),
+        })?;
+        let targets = self.mapper.resample(&framed.map)?;
+        let fit = densebody_fit::fit_vertices_prepared(
+            &self.fit_model,
+            &targets,
+            None,
+            &densebody_fit::FitOptions::default(),
+        )
+        .with_context(|| format!("fitting the body model to {name} failed"))?;
+        let residual = f64::from(fit.residual_mm);
+        if !residual.is_finite() || fit.vertices_input.iter().flatten().any(|v| !v.is_finite()) {
+            anyhow::bail!("the body fit for {name} diverged (non-finite result)");
+        }
+        let mut warnings = Vec::new();
+        if residual > POOR_RESIDUAL_MM {
+            warnings.push(format!(
+                "poor result: fit residual {residual:.1} mm (over {POOR_RESIDUAL_MM} mm); is one person fully visible? try --bbox"
+            ));
+        }
+        let ctx = crate::pipeline_export::ExportContext {
+            model: self.model,
+            fit: &fit,
+            crop: framed.crop,
+            photo,
+            opts,
+        };
+        for (path, format) in outputs {
+            crate::pipeline_export::write(&ctx, path, *format)?;
+        }
+        if let Some(p) = preview {
+            crate::photo_preview::write_preview(p, &photo.rgb, self.model, &fit, &framed.crop)?;
+        }
+        Ok(Outcome {
+            crop: framed.crop,
+            first_pass: framed.first_pass,
+            fit_residual_mm: residual,
+            warnings,
+        })
+    }
+}
+
+/// The network's input encoding: RGB in [0, 1], NHWC.
+pub fn net_input(crop: &RgbImage) -> Vec<f32> {
+    crop.as_raw()
+        .iter()
+        .map(|&v| f32::from(v) / 255.0)
+        .collect()
+}
