@@ -20,6 +20,8 @@ pub mod rng;
 pub mod roles;
 pub mod sample;
 pub mod shade;
+pub mod shard;
+pub mod stream;
 pub mod testmodel;
 
 pub use camera::{Camera, Crop};
@@ -27,3 +29,5 @@ pub use config::{Split, SynthConfig};
 pub use error::SynthError;
 pub use pose::{MotionClip, PoseSources, ProceduralPoses};
 pub use sample::{sample_crop_frame, Sample, SampleMeta, Synthesizer, Workspace, SMPL24_PARENTS};
+pub use shard::{DatasetIndex, ShardReader, ShardWriter};
+pub use stream::SampleStream;
