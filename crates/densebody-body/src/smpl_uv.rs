@@ -80,6 +80,10 @@ pub fn uv_from_obj_bytes(bytes: &[u8], origin: &str, faces: &[[u32; 3]], num_ver
                 used[want as usize] = true;
             }
             let t = [tuv[0] + base, tuv[1] + base, tuv[2] + base];
+            // tobj silently substitutes a missing vt index: two corners then share one UV.
+            if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
+                return Err(bad(format!("face {fi} has corners sharing one UV index (faces without UV (vt) indices?)")));
+            }
             if t.iter().any(|&x| x as usize >= coords.len()) {
                 return Err(bad(format!("face {fi} has a UV index past the UV coordinates")));
             }
