@@ -7,7 +7,7 @@
 //! stay on the body as it moves.
 
 use crate::error::SynthError;
-use crate::roles::{classify, Role, Side};
+use crate::roles::{classify_in, Role, Side};
 use densebody_body::BodyModel;
 use rand::Rng;
 
@@ -65,7 +65,8 @@ impl RegionTable {
             problem: "smpl24 rig index out of range".into(),
         })?;
         let rest = model.rest_joints(rig_i, &[])?;
-        let roles: Vec<(Role, Side)> = rig.joint_names.iter().map(|n| classify(n)).collect();
+        let smpl_naming = rig.joint_names.iter().any(|n| n.to_ascii_lowercase().contains("collar"));
+        let roles: Vec<(Role, Side)> = rig.joint_names.iter().map(|n| classify_in(n, smpl_naming)).collect();
         // Limb of each joint: its own role, else the nearest recognised ancestor's.
         let limb: Vec<Role> = (0..roles.len())
             .map(|j| {

@@ -10,6 +10,7 @@
 pub mod appearance;
 pub mod background;
 pub mod camera;
+pub mod clips;
 pub mod config;
 pub mod degrade;
 pub mod error;

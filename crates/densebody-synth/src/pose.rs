@@ -2,7 +2,7 @@
 
 use crate::config::Split;
 use crate::error::SynthError;
-use crate::roles::{axes_for, bone_direction, classify, Axes, Role, Side};
+use crate::roles::{axes_for, bone_direction, classify_in, Axes, Role, Side};
 use densebody_body::rotation::matrix_to_axis_angle;
 use densebody_body::{BodyModel, Pose};
 use nalgebra::{Rotation3, Unit};
@@ -67,12 +67,13 @@ impl ProceduralPoses {
         })?;
         let rest = model.rest_joints(rig, &[])?;
         let tails = model.rest_tails(rig, &[])?;
+        let smpl_naming = r.joint_names.iter().any(|n| n.to_ascii_lowercase().contains("collar"));
         let mut joints: Vec<JointInfo> = r
             .joint_names
             .iter()
             .enumerate()
             .map(|(j, name)| {
-                let (role, side) = classify(name);
+                let (role, side) = classify_in(name, smpl_naming);
                 let d = bone_direction(r, &rest, &tails, j);
                 JointInfo {
                     role,

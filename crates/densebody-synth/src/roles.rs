@@ -41,7 +41,7 @@ fn split_side(name: &str) -> (Side, String) {
     }
     for (prefix, side) in [("left", Side::Left), ("right", Side::Right)] {
         if let Some(s) = lower.strip_prefix(prefix) {
-            return (side, s.to_string());
+            return (side, s.trim_start_matches('_').to_string());
         }
     }
     // CMU's "LHipJoint", "RThumb": a single capital L/R before another capital.
@@ -53,17 +53,26 @@ fn split_side(name: &str) -> (Side, String) {
     (Side::Centre, lower)
 }
 
-/// Classifies a joint by name.
+/// Classifies a joint by name (CMU/Mixamo convention: "Shoulder" is the clavicle).
 pub fn classify(name: &str) -> (Role, Side) {
+    classify_in(name, false)
+}
+
+/// Classifies a joint by name; `smpl_naming` (the rig has "collar" joints) makes
+/// "shoulder" the upper-arm joint, as in SMPL.
+pub fn classify_in(name: &str, smpl_naming: bool) -> (Role, Side) {
     let (side, n) = split_side(name);
+    if smpl_naming && n == "shoulder" {
+        return (Role::Shoulder, side);
+    }
     let role = match n.as_str() {
         // Anny / MakeHuman default rig
         "root" | "hips" | "pelvis" if side == Side::Centre => Role::Root,
-        "upperleg01" | "upleg" | "thigh" => Role::Hip,
-        "lowerleg01" | "leg" | "shin" | "calf" => Role::Knee,
-        "foot" => Role::Ankle,
+        "upperleg01" | "upleg" | "thigh" | "hip" => Role::Hip,
+        "lowerleg01" | "leg" | "shin" | "calf" | "knee" => Role::Knee,
+        "foot" | "ankle" => Role::Ankle,
         "upperarm01" | "arm" | "upperarm" => Role::Shoulder,
-        "lowerarm01" | "forearm" => Role::Elbow,
+        "lowerarm01" | "forearm" | "elbow" => Role::Elbow,
         "wrist" | "hand" => Role::Wrist,
         "clavicle" | "shoulder" | "collar" => Role::Clavicle,
         "head" => Role::Head,
@@ -137,6 +146,10 @@ mod tests {
         assert_eq!(classify("Hips"), (Role::Root, Side::Centre));
         assert_eq!(classify("Neck1"), (Role::Neck, Side::Centre));
         assert_eq!(classify("finger2-1.L"), (Role::Other, Side::Left));
+        assert_eq!(classify_in("left_shoulder", true), (Role::Shoulder, Side::Left));
+        assert_eq!(classify_in("left_collar", true), (Role::Clavicle, Side::Left));
+        assert_eq!(classify("right_knee"), (Role::Knee, Side::Right));
+        assert_eq!(classify("spine2"), (Role::Spine, Side::Centre));
     }
 
     #[test]

@@ -167,3 +167,51 @@ fn bad_configuration_is_rejected() {
     assert!(matches!(Synthesizer::new(Arc::new(no_uv), small(), poses), Err(SynthError::Model { .. })));
     assert!("valid".parse::<Split>().is_err());
 }
+
+#[test]
+fn bvh_clips_retarget_and_feed_samples() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = Arc::new(testmodel::tube_man());
+    // A tiny CMU-named BVH: two frames, the left knee bends in the second.
+    let bvh = "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation\n JOINT LHipJoint\n {\n  OFFSET 0 0 0\n  CHANNELS 3 Zrotation Yrotation Xrotation\n  JOINT LeftUpLeg\n  {\n   OFFSET 1 -1 0\n   CHANNELS 3 Zrotation Yrotation Xrotation\n   JOINT LeftLeg\n   {\n    OFFSET 0 -4 0\n    CHANNELS 3 Zrotation Yrotation Xrotation\n    JOINT LeftFoot\n    {\n     OFFSET 0 -4 0\n     CHANNELS 3 Zrotation Yrotation Xrotation\n     End Site\n     {\n      OFFSET 0 -0.5 1\n     }\n    }\n   }\n  }\n }\n JOINT RHipJoint\n {\n  OFFSET 0 0 0\n  CHANNELS 3 Zrotation Yrotation Xrotation\n  JOINT RightUpLeg\n  {\n   OFFSET -1 -1 0\n   CHANNELS 3 Zrotation Yrotation Xrotation\n   JOINT RightLeg\n   {\n    OFFSET 0 -4 0\n    CHANNELS 3 Zrotation Yrotation Xrotation\n    JOINT RightFoot\n    {\n     OFFSET 0 -4 0\n     CHANNELS 3 Zrotation Yrotation Xrotation\n     End Site\n     {\n      OFFSET 0 -0.5 1\n     }\n    }\n   }\n  }\n }\n JOINT LowerBack\n {\n  OFFSET 0 0.5 0\n  CHANNELS 3 Zrotation Yrotation Xrotation\n  JOINT Spine\n  {\n   OFFSET 0 1.5 0\n   CHANNELS 3 Zrotation Yrotation Xrotation\n   JOINT Spine1\n   {\n    OFFSET 0 1.5 0\n    CHANNELS 3 Zrotation Yrotation Xrotation\n    JOINT Neck\n    {\n     OFFSET 0 1.5 0\n     CHANNELS 3 Zrotation Yrotation Xrotation\n     JOINT Head\n     {\n      OFFSET 0 0.8 0\n      CHANNELS 3 Zrotation Yrotation Xrotation\n      End Site\n      {\n       OFFSET 0 1.5 0\n      }\n     }\n    }\n    JOINT LeftShoulder\n    {\n     OFFSET 0.3 1 0\n     CHANNELS 3 Zrotation Yrotation Xrotation\n     JOINT LeftArm\n     {\n      OFFSET 1.5 0 0\n      CHANNELS 3 Zrotation Yrotation Xrotation\n      JOINT LeftForeArm\n      {\n       OFFSET 3 0 0\n       CHANNELS 3 Zrotation Yrotation Xrotation\n       JOINT LeftHand\n       {\n        OFFSET 2.5 0 0\n        CHANNELS 3 Zrotation Yrotation Xrotation\n        End Site\n        {\n         OFFSET 1 0 0\n        }\n       }\n      }\n     }\n    }\n    JOINT RightShoulder\n    {\n     OFFSET -0.3 1 0\n     CHANNELS 3 Zrotation Yrotation Xrotation\n     JOINT RightArm\n     {\n      OFFSET -1.5 0 0\n      CHANNELS 3 Zrotation Yrotation Xrotation\n      JOINT RightForeArm\n      {\n       OFFSET -3 0 0\n       CHANNELS 3 Zrotation Yrotation Xrotation\n       JOINT RightHand\n       {\n        OFFSET -2.5 0 0\n        CHANNELS 3 Zrotation Yrotation Xrotation\n        End Site\n        {\n         OFFSET -1 0 0\n        }\n       }\n      }\n     }\n    }\n   }\n  }\n }\n}\nMOTION\nFrames: 2\nFrame Time: 0.1\n";
+    let zeros = vec!["0"; 6 + 3 * 21].join(" ");
+    let mut bent: Vec<String> = vec!["0".into(); 6 + 3 * 21];
+    bent[6 + 3 * 2 + 2] = "60".into(); // LeftLeg Xrotation
+    let text = format!("{bvh}{zeros}\n{}\n", bent.join(" "));
+    let path = dir.path().join("knee.bvh");
+    std::fs::write(&path, text).unwrap();
+    let clip = clips::load_bvh_clip(&path, &model, Split::Test, 0.0).unwrap();
+    assert_eq!(clip.name, "knee");
+    assert_eq!(clip.frames.len(), 2);
+    assert_eq!(clip.rig, model.smpl24.rig);
+    let moved = |f: &Pose| f.rotations.iter().map(|r| r.iter().map(|x| x.abs()).sum::<f32>()).sum::<f32>();
+    assert!(moved(&clip.frames[1]) > moved(&clip.frames[0]) + 0.5);
+    let mut poses = PoseSources::procedural_only(&model).unwrap();
+    poses.clips.push(clip);
+    let cfg = SynthConfig {
+        clip_probability: 1.0,
+        ..small()
+    };
+    let s = Synthesizer::new(model.clone(), cfg, poses).unwrap();
+    assert!(s.generate(0, Split::Test, 0).unwrap().meta.pose_source.starts_with("clip:knee#"));
+    // A broken file is reported with its path.
+    let bad = dir.path().join("bad.bvh");
+    std::fs::write(&bad, "HIERARCHY\nROOT\n").unwrap();
+    let err = clips::load_bvh_clip(&bad, &model, Split::Train, 0.1).err().unwrap().to_string();
+    assert!(err.contains("bad.bvh"), "{err}");
+}
+
+#[test]
+fn packaged_cmu_clips_on_the_default_model() {
+    let paths = clips::builtin_clip_paths();
+    if paths.len() < 2 {
+        assert!(std::env::var("CI").as_deref() != Ok("true"), "CI must install assimp-testmodels (CMU clips)");
+        eprintln!("skipped: assimp-testmodels not installed ({})", clips::CMU_DIR);
+        return;
+    }
+    let model = densebody_body::default_model().unwrap();
+    let loaded = clips::builtin_clips(&model).unwrap();
+    assert_eq!(loaded.len(), 2);
+    assert!(loaded.iter().all(|c| c.frames.len() > 100 && c.rig == model.smpl24.rig));
+    assert_ne!(loaded[0].split, loaded[1].split);
+}
