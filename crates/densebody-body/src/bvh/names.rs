@@ -99,6 +99,8 @@ const GAME_ENGINE: &[(&str, usize)] = &[
     ("middle_01_r", 23),
 ];
 
+/// MakeHuman/Anny names; some SMPL joints have two spellings (our `body` rig has
+/// `toes.L`/`knuckles.L`, the full `default` rig `toe3-1.L`/`finger3-1.L`).
 const MAKEHUMAN: &[(&str, usize)] = &[
     ("root", 0),
     ("upperleg01.L", 1),
@@ -106,12 +108,14 @@ const MAKEHUMAN: &[(&str, usize)] = &[
     ("spine04", 3),
     ("lowerleg01.L", 4),
     ("lowerleg01.R", 5),
-    ("spine03", 6),
+    ("spine02", 6),
     ("foot.L", 7),
     ("foot.R", 8),
     ("spine01", 9),
-    ("toe1-1.L", 10),
-    ("toe1-1.R", 11),
+    ("toes.L", 10),
+    ("toe3-1.L", 10),
+    ("toes.R", 11),
+    ("toe3-1.R", 11),
     ("neck01", 12),
     ("clavicle.L", 13),
     ("clavicle.R", 14),
@@ -122,7 +126,9 @@ const MAKEHUMAN: &[(&str, usize)] = &[
     ("lowerarm01.R", 19),
     ("wrist.L", 20),
     ("wrist.R", 21),
+    ("knuckles.L", 22),
     ("finger3-1.L", 22),
+    ("knuckles.R", 23),
     ("finger3-1.R", 23),
 ];
 

@@ -152,6 +152,7 @@ fn name_conventions() {
     for c in NameConvention::ALL {
         let mut idx: Vec<usize> = c.table().iter().map(|t| t.1).collect();
         idx.sort();
+        idx.dedup();
         assert_eq!(idx, (0..24).collect::<Vec<_>>(), "{c:?}");
     }
 }

@@ -1,0 +1,5 @@
+//! Animation.
+/// Report.
+pub struct AnimateReport;
+/// Animate.
+pub fn animate_glb() {}
