@@ -30,7 +30,7 @@ from pca import ShapePca, regress_points  # noqa: E402
 
 log = logging.getLogger("convert_anny")
 MAX_ASSET_BYTES = 10 * 1024 * 1024
-FIXTURE_RIGS = ["mixamo", "body", "default"]
+FIXTURE_RIGS = ["mixamo", "body", "default", "game_engine", "cmu_mb"]
 
 
 def parse_args():
@@ -289,8 +289,8 @@ def make_fixtures(args, tensors, exported, pheno_test, coeffs, parts, k) -> dict
     rng = np.random.default_rng(args.seed + 2)
     f64 = {n: t.astype(np.float64) for n, t in tensors.items() if t.dtype == np.float32}
     out, cases, info = {}, [], {}
-    sigma = {"mixamo": 0.35, "body": 0.35, "default": 0.25}
-    n_cases = {"mixamo": 3, "body": 2, "default": 1}
+    sigma = {"mixamo": 0.35, "body": 0.35, "default": 0.25, "game_engine": 0.3, "cmu_mb": 0.3}
+    n_cases = {"mixamo": 3, "body": 2, "default": 1, "game_engine": 1, "cmu_mb": 1}
     n_v = len(f64["template"])
     vertex_ids = np.arange(0, n_v, 7, dtype=np.uint32)
     for rig in FIXTURE_RIGS:
@@ -298,7 +298,7 @@ def make_fixtures(args, tensors, exported, pheno_test, coeffs, parts, k) -> dict
         key = f"rig.{rig}."
         weights = fx.dense_weights_of(e["model"], len(e["names"]))
         for c in range(n_cases[rig]):
-            beta = np.zeros(k) if c == 0 else rng.normal(0.0, 1.0, size=k)
+            beta = np.zeros(k) if c == 0 and n_cases[rig] > 1 else rng.normal(0.0, 1.0, size=k)
             theta, trans = fx.random_pose(rng, len(e["names"]), sigma[rig])
             rest_v = f64["template"] + np.einsum("k,kvd->vd", beta, f64["shape_dirs"])
             rest_j = f64[key + "joint_template"] + np.einsum("k,kjd->jd", beta, f64[key + "joint_shape_dirs"])
