@@ -191,11 +191,39 @@ pub fn plan(
         .collect()
 }
 
-/// The temp name an output is written under before the rename: `.<name>.tmp-<pid>`
-/// in the same folder (same file system, so the rename is atomic).
+/// The temp name an output is written under before the rename:
+/// `.<stem>.tmp-<pid>.<ext>` in the same folder (same file system, so the rename is
+/// atomic; the extension is kept because writers pick the format by it).
 pub fn temp_path(final_path: &Path) -> PathBuf {
-    let name = final_path.file_name().unwrap_or_default().to_string_lossy();
-    final_path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
+    let stem = final_path.file_stem().unwrap_or_default().to_string_lossy();
+    let name = match final_path.extension() {
+        Some(ext) => format!(
+            ".{stem}.tmp-{}.{}",
+            std::process::id(),
+            ext.to_string_lossy()
+        ),
+        None => format!(".{stem}.tmp-{}", std::process::id()),
+    };
+    final_path.with_file_name(name)
+}
+
+/// Whether `entry` (a file name) is a temp file of the output named `name`: ours
+/// (`.<stem>.tmp-<digits>...`), a writer's temp of ours (`..<stem>.tmp-<digits>...`)
+/// or a writer's temp of the final name (`.<name>.tmp<digits>`).
+pub fn is_temp_of(entry: &str, name: &str) -> bool {
+    let stem = Path::new(name)
+        .file_stem()
+        .unwrap_or_default()
+        .to_string_lossy()
+        .into_owned();
+    let starts_digit = |rest: Option<&str>| {
+        rest.and_then(|r| r.chars().next())
+            .is_some_and(|c| c.is_ascii_digit())
+    };
+    let ours = |e: &str| starts_digit(e.strip_prefix(&format!(".{stem}.tmp-")));
+    ours(entry)
+        || entry.strip_prefix('.').is_some_and(ours)
+        || starts_digit(entry.strip_prefix(&format!(".{name}.tmp")))
 }
 
 /// Removes temp files any earlier (killed) run left for `final_path`. Only this
@@ -204,10 +232,11 @@ pub fn remove_stale_temps(final_path: &Path) -> std::io::Result<()> {
     let Some(dir) = final_path.parent() else {
         return Ok(());
     };
-    let prefix = format!(
-        ".{}.tmp-",
-        final_path.file_name().unwrap_or_default().to_string_lossy()
-    );
+    let name = final_path
+        .file_name()
+        .unwrap_or_default()
+        .to_string_lossy()
+        .into_owned();
     let entries = match std::fs::read_dir(if dir.as_os_str().is_empty() {
         Path::new(".")
     } else {
@@ -218,7 +247,7 @@ pub fn remove_stale_temps(final_path: &Path) -> std::io::Result<()> {
         Err(e) => return Err(e),
     };
     for entry in entries.flatten() {
-        if entry.file_name().to_string_lossy().starts_with(&prefix) {
+        if is_temp_of(&entry.file_name().to_string_lossy(), &name) {
             std::fs::remove_file(entry.path())?;
         }
     }

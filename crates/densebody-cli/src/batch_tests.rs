@@ -211,8 +211,18 @@ fn resume_skips_complete_outputs_and_cleans_stale_temps() {
     touch(&out, "p0.glb", b"photo 0");
     touch(&out, "p0.json", b"photo 0");
     touch(&out, "p1.glb", b"photo 1");
-    touch(&out, ".p1.json.tmp-99999", b"half");
-    touch(&out, ".p2.glb.tmp-12345", b"half");
+    touch(&out, ".p1.tmp-99999.json", b"half");
+    touch(&out, ".p2.tmp-12345.glb", b"half");
+    touch(
+        &out,
+        "..p2.tmp-12345.glb.tmp777",
+        b"a writer's temp of our temp",
+    );
+    touch(
+        &out,
+        ".p3.glb.tmp4242",
+        b"a writer's temp of the final name",
+    );
     let calls = AtomicUsize::new(0);
     let counting = |item: &BatchItem, temps: &[PathBuf]| {
         calls.fetch_add(1, Ordering::Relaxed);
@@ -315,4 +325,36 @@ fn report_and_atomic_write() {
     // A path under a file cannot be written: error names it, nothing left behind.
     let e = write_atomic(&p.join("x"), b"1").unwrap_err();
     assert!(e.to_string().contains("r.json/x"), "{e}");
+}
+
+#[test]
+fn temp_names_keep_the_extension_and_are_recognised() {
+    let t = temp_path(Path::new("/o/a/photo.glb"));
+    let name = t.file_name().unwrap().to_string_lossy().into_owned();
+    assert_eq!(name, format!(".photo.tmp-{}.glb", std::process::id()));
+    assert_eq!(t.extension().unwrap(), "glb");
+    assert!(is_temp_of(&name, "photo.glb"));
+    assert!(is_temp_of(&format!(".{name}.tmp123"), "photo.glb"));
+    assert!(is_temp_of(".photo.glb.tmp99", "photo.glb"));
+    for other in [
+        "photo.glb",
+        ".photo.tmp-x.glb",
+        ".photo2.tmp-1.glb",
+        ".photo.tmpnotes",
+        ".other.tmp-1.glb",
+        "photo.tmp-1.glb",
+    ] {
+        assert!(!is_temp_of(other, "photo.glb"), "{other}");
+    }
+}
+
+#[test]
+fn stale_temp_cleanup_leaves_other_files() {
+    let d = tempfile::tempdir().unwrap();
+    for f in [".a.tmp-1.glb", ".a.notes", "a.glb", ".b.tmp-1.glb"] {
+        touch(d.path(), f, b"x");
+    }
+    remove_stale_temps(&d.path().join("a.glb")).unwrap();
+    assert_eq!(all_files(d.path()), [".a.notes", ".b.tmp-1.glb", "a.glb"]);
+    remove_stale_temps(&d.path().join("missing/a.glb")).unwrap();
 }

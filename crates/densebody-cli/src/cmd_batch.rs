@@ -5,7 +5,7 @@ use std::sync::Mutex;
 
 use anyhow::Context;
 use densebody_cli::batch::{self, BatchItem, ItemInfo, ReportEntry, RunOptions, Shard, Status};
-use densebody_cli::pipeline::{Format, Pipeline, PipelineOptions, ReconstructOptions};
+use densebody_cli::pipeline::{output_format, Pipeline, PipelineOptions, ReconstructOptions};
 use densebody_cli::{bad_input, exit, CliError};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
@@ -23,7 +23,7 @@ pub struct Args {
     /// Output folder; sub-folders mirror the input's.
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Output formats per photo, comma-separated: glb, gltf, usda, obj, json.
+    /// Output formats per photo, comma-separated: glb, gltf, usda, usdc, usdz, obj, bvh, json.
     #[arg(long, default_value = "glb", value_delimiter = ',')]
     pub format: Vec<String>,
     /// Photos processed at the same time.
@@ -58,16 +58,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         })?,
         None => Shard::ALL,
     };
-    let formats = args
+    let formats: Vec<String> = args
         .format
         .iter()
-        .map(|f| {
-            Format::from_name(f).map_err(|e| CliError {
-                code: exit::USAGE,
-                message: e.to_string(),
-            })
-        })
-        .collect::<Result<Vec<Format>, CliError>>()?;
+        .map(|f| f.trim().to_ascii_lowercase())
+        .filter(|f| !f.is_empty())
+        .collect();
+    for f in &formats {
+        output_format(std::path::Path::new(&format!("x.{f}"))).map_err(|_| CliError {
+            code: exit::USAGE,
+            message: format!(
+                "unknown --format {f:?} (expected glb, gltf, usda, usdc, usdz, obj, bvh or json)"
+            ),
+        })?;
+    }
+    args.reconstruct.validate()?;
     if formats.is_empty() {
         return Err(CliError {
             code: exit::USAGE,
@@ -89,8 +94,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.input.display()
         )));
     }
-    let names: Vec<String> = formats.iter().map(|f| f.extension().to_string()).collect();
-    let items = batch::plan(&args.input, &args.output, &files, &names, shard);
+    let items = batch::plan(&args.input, &args.output, &files, &formats, shard);
     tracing::info!(
         found = files.len(),
         in_shard = items.len(),
@@ -120,10 +124,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let pipeline = pipeline
             .as_ref()
             .context("internal error: pipeline not loaded")?;
-        let outputs: Vec<(PathBuf, Format)> =
-            temps.iter().cloned().zip(formats.iter().copied()).collect();
         let outcome =
-            pipeline.reconstruct_file(&item.input, &args.reconstruct, None, &outputs, None)?;
+            pipeline.reconstruct_file(&item.input, &args.reconstruct, None, temps, None)?;
         Ok(ItemInfo {
             fit_residual_mm: Some(outcome.fit_residual_mm),
             warnings: outcome.warnings,

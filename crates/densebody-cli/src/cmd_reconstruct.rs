@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use densebody_cli::batch::{remove_stale_temps, temp_path};
 use densebody_cli::photo::load_photo;
-use densebody_cli::pipeline::{Format, Pipeline, PipelineOptions, ReconstructOptions};
+use densebody_cli::pipeline::{output_format, Pipeline, PipelineOptions, ReconstructOptions};
 use densebody_cli::{bad_input, exit, CliError};
 
 const EXAMPLE: &str = "Examples:
@@ -18,7 +18,8 @@ const EXAMPLE: &str = "Examples:
 pub struct Args {
     /// The photo (JPEG or PNG, any size up to the limits in docs/cli.md).
     pub photo: PathBuf,
-    /// Output file(s); the extension picks the format: .glb, .gltf, .usda, .obj, .json.
+    /// Output file(s); the extension picks the format: .glb, .gltf, .usda, .usdc, .usdz,
+    /// .obj, .bvh (skeleton + pose) or .json (fit parameters and joints).
     #[arg(short, long, required = true)]
     pub output: Vec<PathBuf>,
     /// The person's box in photo pixels, X,Y,W,H (skips automatic framing).
@@ -68,11 +69,11 @@ pub fn parse_bbox(s: &str) -> Result<[f64; 4], String> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let outputs: Vec<(PathBuf, Format)> = args
-        .output
-        .iter()
-        .map(|p| Format::from_path(p).map(|f| (p.clone(), f)))
-        .collect::<Result<_, _>>()?;
+    for p in &args.output {
+        output_format(p)?;
+    }
+    args.reconstruct.validate()?;
+    let outputs = &args.output;
     if let Some(p) = &args.preview {
         if !p.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")) {
             return Err(usage(format!(
@@ -109,7 +110,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     progress(0.1, "loading network and body model");
     let pipeline = Pipeline::load(&args.pipeline)?;
     progress(0.3, "predicting and fitting");
-    for (p, _) in &outputs {
+    for p in outputs {
         if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| {
                 anyhow::anyhow!("cannot create output folder {}: {e}", dir.display())
@@ -117,7 +118,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         remove_stale_temps(p)?;
     }
-    let temps: Vec<(PathBuf, Format)> = outputs.iter().map(|(p, f)| (temp_path(p), *f)).collect();
+    let temps: Vec<PathBuf> = outputs.iter().map(|p| temp_path(p)).collect();
     let result = pipeline.reconstruct(
         &photo,
         &args.reconstruct,
@@ -128,14 +129,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let outcome = match result {
         Ok(o) => o,
         Err(e) => {
-            temps
-                .iter()
-                .for_each(|(t, _)| drop(std::fs::remove_file(t)));
+            temps.iter().for_each(|t| drop(std::fs::remove_file(t)));
             return Err(e);
         }
     };
     progress(0.95, "writing outputs");
-    for ((t, _), (p, _)) in temps.iter().zip(&outputs) {
+    for (t, p) in temps.iter().zip(outputs) {
         std::fs::rename(t, p).map_err(|e| {
             anyhow::anyhow!("cannot rename {} to {}: {e}", t.display(), p.display())
         })?;
@@ -147,7 +146,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let c = outcome.crop;
         let json = serde_json::json!({
             "photo": args.photo.display().to_string(),
-            "outputs": outputs.iter().map(|(p, _)| p.display().to_string()).collect::<Vec<_>>(),
+            "outputs": outputs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
             "crop_box": [c.x, c.y, c.w, c.h],
             "fit_residual_mm": outcome.fit_residual_mm,
             "warnings": outcome.warnings,

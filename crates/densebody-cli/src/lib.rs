@@ -9,6 +9,7 @@ pub mod photo_frame;
 pub mod photo_preview;
 pub mod pipeline;
 pub mod pipeline_export;
+pub mod pipeline_texture;
 
 /// Process exit codes (documented in docs/cli.md).
 pub mod exit {

@@ -68,6 +68,10 @@ pub enum PhotoError {
         path: PathBuf,
         source: image::ImageError,
     },
+    #[error(
+        "photo {path} is corrupt or truncated: the JPEG data ends without an end-of-image marker"
+    )]
+    TruncatedJpeg { path: PathBuf },
 }
 
 /// A decoded photo, upright (EXIF orientation applied), RGB8.
@@ -136,6 +140,11 @@ pub fn decode_photo_bytes(
         }
         None => return Err(PhotoError::NotAnImage { path: p() }),
     }
+    if reader.format() == Some(ImageFormat::Jpeg) && !jpeg_has_end(bytes) {
+        // The decoder pads a cut-off scan with grey and succeeds; a half photo
+        // would give a wrong avatar, so a cut-off file is an error.
+        return Err(PhotoError::TruncatedJpeg { path: p() });
+    }
     // Header first: the dimensions are checked before the decoder allocates anything.
     let (width, height) = ImageReader::new(Cursor::new(bytes))
         .with_guessed_format()
@@ -159,6 +168,15 @@ pub fn decode_photo_bytes(
     let reoriented = orientation != image::metadata::Orientation::NoTransforms;
     img.apply_orientation(orientation);
     Ok((to_rgb8(img), reoriented))
+}
+
+/// Whether a JPEG has an end-of-image marker after its last start-of-scan. Inside
+/// scan data 0xFF is always stuffed (FF 00) or a marker, so FF D9 there is real.
+fn jpeg_has_end(bytes: &[u8]) -> bool {
+    let Some(sos) = bytes.windows(2).rposition(|m| m == [0xff, 0xda]) else {
+        return false;
+    };
+    bytes[sos..].windows(2).any(|m| m == [0xff, 0xd9])
 }
 
 fn check_dimensions(

@@ -13,59 +13,14 @@ use crate::photo::{load_photo, CropBox, Photo, PhotoLimits};
 use crate::photo_frame::{self, FrameError, NormBox};
 use crate::{bad_input, CliError};
 
-/// An output file format, chosen by extension.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Format {
-    Glb,
-    Gltf,
-    Usda,
-    Obj,
-    Json,
-}
+pub use densebody_export::Format;
 
-impl Format {
-    pub const ALL: [Format; 5] = [
-        Format::Glb,
-        Format::Gltf,
-        Format::Usda,
-        Format::Obj,
-        Format::Json,
-    ];
-
-    pub fn extension(self) -> &'static str {
-        match self {
-            Format::Glb => "glb",
-            Format::Gltf => "gltf",
-            Format::Usda => "usda",
-            Format::Obj => "obj",
-            Format::Json => "json",
-        }
-    }
-
-    /// Parses a format name (`glb`, `usda`, ...; case-insensitive).
-    pub fn from_name(name: &str) -> Result<Format, CliError> {
-        Format::ALL
-            .into_iter()
-            .find(|f| f.extension().eq_ignore_ascii_case(name.trim()))
-            .ok_or_else(|| CliError {
-                code: crate::exit::USAGE,
-                message: format!(
-                    "unknown output format {name:?} (expected one of glb, gltf, usda, obj, json)"
-                ),
-            })
-    }
-
-    /// The format of an output path, from its extension.
-    pub fn from_path(path: &Path) -> Result<Format, CliError> {
-        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
-        Format::from_name(ext).map_err(|_| CliError {
-            code: crate::exit::USAGE,
-            message: format!(
-                "cannot tell the output format of {}: use .glb, .gltf, .usda, .obj or .json",
-                path.display()
-            ),
-        })
-    }
+/// The output format of `path` (by extension); a usage error if unknown.
+pub fn output_format(path: &Path) -> Result<Format, CliError> {
+    Format::from_path(path).map_err(|e| CliError {
+        code: crate::exit::USAGE,
+        message: e.to_string(),
+    })
 }
 
 /// Where the network and body model come from.
@@ -96,6 +51,23 @@ pub struct ReconstructOptions {
     /// Project the photo onto the mesh as its texture.
     #[arg(long)]
     pub texture: bool,
+}
+
+impl ReconstructOptions {
+    /// Checks the option values (a usage error, exit code 2, if wrong).
+    pub fn validate(&self) -> Result<(), CliError> {
+        let usage = |e: densebody_export::ExportError| CliError {
+            code: crate::exit::USAGE,
+            message: e.to_string(),
+        };
+        self.rig
+            .parse::<densebody_export::RigPreset>()
+            .map_err(usage)?;
+        self.rest_pose
+            .parse::<densebody_export::RestPose>()
+            .map_err(usage)?;
+        Ok(())
+    }
 }
 
 /// A fit residual (mm) above which the result is reported as poor.
@@ -246,7 +218,7 @@ impl Pipeline {
         path: &Path,
         opts: &ReconstructOptions,
         bbox: Option<[f64; 4]>,
-        outputs: &[(PathBuf, Format)],
+        outputs: &[PathBuf],
         preview: Option<&Path>,
     ) -> anyhow::Result<Outcome> {
         let photo = load_photo(path, &self.limits).map_err(bad_input)?;
@@ -260,7 +232,7 @@ impl Pipeline {
         photo: &Photo,
         opts: &ReconstructOptions,
         bbox: Option<[f64; 4]>,
-        outputs: &[(PathBuf, Format)],
+        outputs: &[PathBuf],
         preview: Option<&Path>,
     ) -> anyhow::Result<Outcome> {
         let name = photo.path.display().to_string();
@@ -327,9 +299,13 @@ impl Pipeline {
             crop: framed.crop,
             photo,
             opts,
+            weights: self
+                .weights_path
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned()),
         };
-        for (path, format) in outputs {
-            crate::pipeline_export::write(&ctx, path, *format)?;
+        for path in outputs {
+            crate::pipeline_export::write(&ctx, path)?;
         }
         if let Some(p) = preview {
             crate::photo_preview::write_preview(p, &photo.rgb, self.model, &fit, &framed.crop)?;

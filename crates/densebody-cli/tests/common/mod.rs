@@ -1,0 +1,136 @@
+//! Shared helpers of the CLI integration tests: run the real binary, make photos
+//! and corrupt files.
+#![allow(dead_code)]
+
+use std::io::Cursor;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use image::{DynamicImage, ImageEncoder, ImageFormat, Rgb, RgbImage};
+
+pub const BIN: &str = env!("CARGO_BIN_EXE_densebody");
+
+pub struct Run {
+    pub code: i32,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+impl Run {
+    fn from(o: Output) -> Run {
+        Run {
+            code: o.status.code().unwrap_or(-1),
+            stdout: String::from_utf8_lossy(&o.stdout).into_owned(),
+            stderr: String::from_utf8_lossy(&o.stderr).into_owned(),
+        }
+    }
+
+    /// Asserts the exit code and that stderr contains each of `parts`.
+    pub fn expect(&self, code: i32, parts: &[&str]) -> &Run {
+        assert_eq!(self.code, code, "exit code; stderr:\n{}\nstdout:\n{}", self.stderr, self.stdout);
+        for p in parts {
+            assert!(self.stderr.contains(p), "stderr lacks {p:?}:\n{}", self.stderr);
+        }
+        assert!(!self.stderr.contains("panicked"), "panic:\n{}", self.stderr);
+        self
+    }
+}
+
+/// Runs `densebody ARGS` with a clean environment for our variables.
+pub fn run(args: &[&str]) -> Run {
+    run_env(args, &[])
+}
+
+pub fn run_env(args: &[&str], env: &[(&str, &str)]) -> Run {
+    let mut c = Command::new(BIN);
+    c.args(args).env_remove("DENSEBODY_WEIGHTS").env_remove("DENSEBODY_TEST_SLOW_MS").env("RUST_LOG", "warn");
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    Run::from(c.output().expect("run densebody"))
+}
+
+pub fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+/// A photo-like test image: a light figure on a darker background.
+pub fn figure(w: u32, h: u32) -> RgbImage {
+    RgbImage::from_fn(w, h, |x, y| {
+        let (fx, fy) = (x as f32 / w as f32 - 0.5, y as f32 / h as f32 - 0.5);
+        if fx.abs() < 0.1 && fy.abs() < 0.4 {
+            Rgb([220, 180, 160])
+        } else {
+            Rgb([40 + (x % 50) as u8, 60, 90])
+        }
+    })
+}
+
+pub fn png_bytes(img: &DynamicImage) -> Vec<u8> {
+    let mut out = Vec::new();
+    img.write_to(&mut Cursor::new(&mut out), ImageFormat::Png).unwrap();
+    out
+}
+
+pub fn jpeg_bytes(img: &RgbImage) -> Vec<u8> {
+    let mut out = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90)
+        .write_image(img.as_raw(), img.width(), img.height(), image::ExtendedColorType::Rgb8)
+        .unwrap();
+    out
+}
+
+/// Rewrites the IHDR size of a PNG (CRC fixed up): a decompression-bomb header.
+pub fn png_bomb(w: u32, h: u32) -> Vec<u8> {
+    let mut png = png_bytes(&DynamicImage::ImageRgb8(figure(32, 32)));
+    png[16..20].copy_from_slice(&w.to_be_bytes());
+    png[20..24].copy_from_slice(&h.to_be_bytes());
+    let mut c = 0xffff_ffffu32;
+    for &b in &png[12..29] {
+        c ^= u32::from(b);
+        for _ in 0..8 {
+            c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
+        }
+    }
+    png[29..33].copy_from_slice(&(!c).to_be_bytes());
+    png
+}
+
+/// Every file under `dir`, relative, sorted (hidden ones included).
+pub fn files_under(dir: &Path) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        let Ok(rd) = std::fs::read_dir(&d) else { continue };
+        for e in rd {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(p.strip_prefix(dir).unwrap().to_string_lossy().replace('\\', "/"));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+pub fn write(path: &Path, bytes: &[u8]) -> PathBuf {
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d).unwrap();
+    }
+    std::fs::write(path, bytes).unwrap();
+    path.to_path_buf()
+}
+
+/// Random-initialised network weights at a small resolution: the pipeline runs end
+/// to end on them (the avatar is meaningless, the mechanics are real).
+pub fn random_weights(path: &Path, resolution: usize) {
+    let net = densebody_net::DenseBodyNet::new(densebody_net::NetConfig { resolution, ..Default::default() }, 7).unwrap();
+    net.save(path).unwrap();
+}
+
+/// Whether tests needing external tools must run (CI) or may skip.
+pub fn ci() -> bool {
+    std::env::var("CI").is_ok_and(|v| v == "true")
+}
