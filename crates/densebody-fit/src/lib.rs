@@ -1,1 +1,274 @@
-//! Fitting the body model to dense vertices and to meshes
+//! Fitting the body model to dense vertices (DenseBody section 3.4) and to meshes.
+//!
+//! [`fit_vertices`] takes one target per model vertex (e.g. re-sampled from a UV
+//! position map, crop frame) and estimates a similarity (s, R, t), the fitting
+//! rig's pose theta and the shape beta minimising
+//! `sum_k w_k rho(||s R V_k(theta, beta) + t - V~_k||)`:
+//! closed-form initialisation (similarity on the rest template, then Procrustes per
+//! joint down the tree), then Levenberg-Marquardt with analytic LBS Jacobians on a
+//! well-spread vertex subset, robust IRLS weights (Geman-McClure, scale from the
+//! median residual), a shape prior, a weak pose prior and soft joint limits.
+//!
+//! [`fit_mesh`] fits to an arbitrary triangle mesh (no shared topology) by ICP
+//! (two-sided closest points) around the same solver.
+//!
+//! Frames: the model frame is the body crate's canonical frame (metres). The input
+//! frame is anything a proper similarity maps the model frame to (the crop frame
+//! x right, y down, z away from the camera is one); a mirrored input is rejected.
+
+mod eval;
+mod init;
+// pub mod mesh;
+mod prepared;
+mod result;
+mod solve;
+pub mod synthetic;
+pub mod testing;
+
+// pub use mesh::{fit_mesh, validate_mesh, MeshFitOptions};
+pub use prepared::FitModel;
+pub use result::FitResult;
+
+use eval::VertexSet;
+use nalgebra::{Matrix3, Vector3};
+use solve::{Corr, SolveOptions};
+
+/// Fitting errors.
+#[derive(Debug, thiserror::Error)]
+pub enum FitError {
+    /// The body model cannot be fitted (bad fitting rig, sizes...).
+    #[error("body model not fittable: {0}")]
+    Model(String),
+    /// The targets or options are invalid.
+    #[error("invalid fitting input: {0}")]
+    Input(String),
+    /// An error from the body crate while posing the result.
+    #[error(transparent)]
+    Body(#[from] densebody_body::BodyError),
+}
+
+/// Robust loss on the per-vertex residual distance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Robust {
+    /// Plain least squares (the paper's objective).
+    None,
+    /// Cauchy / Lorentzian.
+    Cauchy,
+    /// Geman-McClure (rejects gross outliers almost entirely).
+    GemanMcClure,
+}
+
+/// Fitting options. Prior weights are in metres^2 per unit^2 of the mean squared
+/// residual (metres), so they do not depend on the input frame's units.
+#[derive(Debug, Clone)]
+pub struct FitOptions {
+    pub robust: Robust,
+    /// Maximum Levenberg-Marquardt iterations.
+    pub iterations: usize,
+    /// Vertices used by the iterations (0 = all); the final residual uses all.
+    pub subsample: usize,
+    /// Shape directions fitted (None = all of the model's).
+    pub num_shapes: Option<usize>,
+    /// Do not fit the shape (beta stays 0).
+    pub fix_shape: bool,
+    /// Known scale s (input units per metre); None = estimate.
+    pub scale: Option<f32>,
+    /// Known similarity rotation R (model frame -> input frame, row-major). With it
+    /// the whole body orientation goes into the root joint's rotation; without it R
+    /// comes from the closed-form initialisation and stays fixed, and the root joint
+    /// takes up the rest.
+    pub rotation: Option<[[f32; 3]; 3]>,
+    pub beta_prior: f32,
+    pub pose_prior: f32,
+    /// Weight of the soft joint limits.
+    pub limit_weight: f32,
+    /// Per fitting-rig joint, per axis-angle component [lo, hi] in radians (None:
+    /// +-(pi - 0.3) on every non-root joint; the root is never limited).
+    pub joint_limits: Option<Vec<[[f32; 2]; 3]>>,
+    /// Relative cost decrease below which the iterations stop.
+    pub tolerance: f64,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            robust: Robust::GemanMcClure,
+            iterations: 25,
+            subsample: 1200,
+            num_shapes: None,
+            fix_shape: false,
+            scale: None,
+            rotation: None,
+            beta_prior: 1e-8,
+            pose_prior: 1e-9,
+            limit_weight: 1e-2,
+            joint_limits: None,
+            tolerance: 1e-9,
+        }
+    }
+}
+
+impl FitOptions {
+    pub(crate) fn solve_options(&self, nj: usize, s_ref: f64) -> Result<SolveOptions, FitError> {
+        let limits = match &self.joint_limits {
+            Some(l) if l.len() != nj => {
+                return Err(FitError::Input(format!(
+                    "{} joint limits given, the fitting rig has {nj} joints",
+                    l.len()
+                )))
+            }
+            Some(l) => l.clone(),
+            None => {
+                let m = std::f32::consts::PI - 0.3;
+                vec![[[-m, m]; 3]; nj]
+            }
+        };
+        for (name, v) in [
+            ("beta_prior", self.beta_prior),
+            ("pose_prior", self.pose_prior),
+            ("limit_weight", self.limit_weight),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(FitError::Input(format!(
+                    "{name} must be finite and >= 0, got {v}"
+                )));
+            }
+        }
+        Ok(SolveOptions {
+            robust: self.robust,
+            iterations: self.iterations,
+            beta_prior: self.beta_prior as f64,
+            pose_prior: self.pose_prior as f64,
+            limit_weight: self.limit_weight as f64,
+            limits,
+            fix_scale: self.scale.is_some(),
+            fix_shape: self.fix_shape,
+            s_ref,
+            c_min: 2e-4,
+            tolerance: self.tolerance,
+        })
+    }
+
+    pub(crate) fn rotation_f64(&self) -> Result<Option<Matrix3<f64>>, FitError> {
+        let Some(r) = self.rotation else {
+            return Ok(None);
+        };
+        let m = Matrix3::from_fn(|i, j| r[i][j] as f64);
+        let err = (m.transpose() * m - Matrix3::identity()).norm();
+        if !err.is_finite() || err > 1e-3 || m.determinant() < 0.0 {
+            return Err(FitError::Input(
+                "rotation is not a proper rotation matrix".into(),
+            ));
+        }
+        Ok(Some(m))
+    }
+
+    pub(crate) fn scale_f64(&self) -> Result<Option<f64>, FitError> {
+        match self.scale {
+            Some(s) if !(s.is_finite() && s > 0.0) => {
+                Err(FitError::Input(format!("scale must be > 0, got {s}")))
+            }
+            s => Ok(s.map(|s| s as f64)),
+        }
+    }
+
+    pub(crate) fn shapes(&self, model_k: usize) -> usize {
+        if self.fix_shape {
+            0
+        } else {
+            self.num_shapes.unwrap_or(model_k).min(model_k)
+        }
+    }
+}
+
+/// Fits `model` to one target per model vertex (input frame), with optional
+/// per-vertex confidences (>= 0; a target with weight 0 may be NaN).
+pub fn fit_vertices(
+    model: &densebody_body::BodyModel,
+    targets: &[[f32; 3]],
+    weights: Option<&[f32]>,
+    opts: &FitOptions,
+) -> Result<FitResult, FitError> {
+    let fm = FitModel::new(model)?;
+    fit_vertices_prepared(&fm, targets, weights, opts)
+}
+
+/// [`fit_vertices`] with a prepared model (reuse it across fits).
+pub fn fit_vertices_prepared(
+    fm: &FitModel,
+    targets: &[[f32; 3]],
+    weights: Option<&[f32]>,
+    opts: &FitOptions,
+) -> Result<FitResult, FitError> {
+    let model = fm.model;
+    let nv = model.num_vertices();
+    if targets.len() != nv {
+        return Err(FitError::Input(format!(
+            "{} targets given, the model has {nv} vertices",
+            targets.len()
+        )));
+    }
+    if let Some(w) = weights {
+        if w.len() != nv {
+            return Err(FitError::Input(format!(
+                "{} weights given, the model has {nv} vertices",
+                w.len()
+            )));
+        }
+        if let Some(i) = w.iter().position(|x| !(x.is_finite() && *x >= 0.0)) {
+            return Err(FitError::Input(format!(
+                "weight {i} is {} (must be finite and >= 0)",
+                w[i]
+            )));
+        }
+    }
+    let w: Vec<f64> = (0..nv)
+        .map(|i| weights.map_or(1.0, |w| w[i] as f64))
+        .collect();
+    if let Some(i) = (0..nv).find(|&i| w[i] > 0.0 && targets[i].iter().any(|x| !x.is_finite())) {
+        return Err(FitError::Input(format!(
+            "target {i} is not finite and has a non-zero weight"
+        )));
+    }
+    let usable: Vec<bool> = w.iter().map(|&x| x > 0.0).collect();
+    if usable.iter().filter(|&&u| u).count() < 4 {
+        return Err(FitError::Input(
+            "fewer than 4 targets have a non-zero weight".into(),
+        ));
+    }
+    let k = opts.shapes(model.num_shapes);
+    let tv: Vec<Vector3<f64>> = targets
+        .iter()
+        .zip(&usable)
+        .map(|(p, &u)| {
+            if u {
+                Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+            } else {
+                Vector3::zeros()
+            }
+        })
+        .collect();
+    let mut st = init::initial_state(fm, &tv, &w, k, opts.rotation_f64()?, opts.scale_f64()?)?;
+    let so = opts.solve_options(fm.num_joints(), st.log_s.exp())?;
+    let set = VertexSet::new(fm, fm.subsample(&usable, opts.subsample), k);
+    let corr: Vec<Corr> = set
+        .verts
+        .iter()
+        .enumerate()
+        .map(|(i, &v)| Corr {
+            slot: i as u32,
+            target: targets[v as usize],
+            weight: w[v as usize] as f32,
+        })
+        .collect();
+    let stats = solve::solve(fm, &set, &corr, &mut st, &so);
+    tracing::debug!(
+        iterations = stats.iterations,
+        converged = stats.converged,
+        vertices = set.verts.len(),
+        "fit_vertices"
+    );
+    let mut res = result::finish(fm, &st, stats)?;
+    res.set_residual(targets, &w);
+    Ok(res)
+}

@@ -1,0 +1,243 @@
+//! Closed-form initialisation: a similarity on the rest template, then one rotation
+//! per joint down the kinematic tree (Procrustes on the joint's dominant vertices,
+//! pivoting about the joint position its parents put it at).
+
+use crate::eval::State;
+use crate::prepared::FitModel;
+use crate::FitError;
+use nalgebra::{Matrix3, Vector3};
+
+/// Similarity (s, R, t) with y ~ s R x + t.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Similarity {
+    pub s: f64,
+    pub r: Matrix3<f64>,
+    pub t: Vector3<f64>,
+}
+
+/// Rotation maximising tr(R^T M) (M = sum y x^T), optionally allowing a reflection.
+fn kabsch(m: &Matrix3<f64>, allow_reflection: bool) -> (Matrix3<f64>, f64) {
+    kabsch_info(m, allow_reflection).0
+}
+
+/// Kabsch plus whether the best orthogonal matrix is a reflection on non-planar data.
+fn kabsch_info(m: &Matrix3<f64>, allow_reflection: bool) -> ((Matrix3<f64>, f64), bool) {
+    let svd = m.svd(true, true);
+    let (u, vt) = (
+        svd.u.unwrap_or_else(Matrix3::identity),
+        svd.v_t.unwrap_or_else(Matrix3::identity),
+    );
+    let mut d = Matrix3::identity();
+    if !allow_reflection && (u * vt).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let sv = svd.singular_values;
+    let trace = sv[0] + sv[1] + d[(2, 2)] * sv[2];
+    let (mx, mn) = (sv.max(), sv.min());
+    let mirrored = (u * vt).determinant() < 0.0 && mn > 1e-3 * mx;
+    ((u * d * vt, trace), mirrored)
+}
+
+/// Weighted Umeyama fit of `y ~ s R x + t`, with robust re-weighting rounds.
+/// `rotation`/`scale` fix R or s when given. Errors if the data is mirrored.
+pub(crate) fn similarity(
+    x: &[Vector3<f64>],
+    y: &[Vector3<f64>],
+    w0: &[f64],
+    rotation: Option<Matrix3<f64>>,
+    scale: Option<f64>,
+) -> Result<Similarity, FitError> {
+    let mut w = w0.to_vec();
+    let mut sim = Similarity {
+        s: 1.0,
+        r: Matrix3::identity(),
+        t: Vector3::zeros(),
+    };
+    for round in 0..4 {
+        let ws: f64 = w.iter().sum();
+        if ws <= 0.0 {
+            return Err(FitError::Input("all vertex weights are zero".into()));
+        }
+        let mx = x
+            .iter()
+            .zip(&w)
+            .map(|(p, &wi)| p * wi)
+            .sum::<Vector3<f64>>()
+            / ws;
+        let my = y
+            .iter()
+            .zip(&w)
+            .map(|(p, &wi)| p * wi)
+            .sum::<Vector3<f64>>()
+            / ws;
+        let mut m = Matrix3::zeros();
+        let (mut vx, mut vy) = (0.0, 0.0);
+        for ((p, q), &wi) in x.iter().zip(y).zip(&w) {
+            let (a, b) = (p - mx, q - my);
+            m += b * a.transpose() * wi;
+            vx += wi * a.norm_squared();
+            vy += wi * b.norm_squared();
+        }
+        if vx <= 1e-20 || vy <= 1e-14 * ws * (1.0 + my.norm_squared()) {
+            return Err(FitError::Input(
+                "the target vertices are degenerate (all at one point)".into(),
+            ));
+        }
+        let (r, tr) = match rotation {
+            Some(r) => (r, (r.transpose() * m).trace()),
+            None => {
+                let ((r, tr), mirrored) = kabsch_info(&m, false);
+                if round == 0 {
+                    // Only a reflection aligns non-planar data: the input frame is left-handed.
+                    if mirrored {
+                        return Err(FitError::Input(
+                            "the targets are a mirror image of the model (left-handed input frame?): flip one axis".into(),
+                        ));
+                    }
+                }
+                (r, tr)
+            }
+        };
+        let s = scale.unwrap_or(tr / vx);
+        if !(s.is_finite() && s > 0.0) {
+            return Err(FitError::Input(format!(
+                "the target vertices give a non-positive scale ({s})"
+            )));
+        }
+        sim = Similarity {
+            s,
+            r,
+            t: my - r * mx * s,
+        };
+        // Cauchy re-weighting about the median distance: tames outliers before the LM.
+        let d: Vec<f64> = x
+            .iter()
+            .zip(y)
+            .map(|(p, q)| (sim.r * p * sim.s + sim.t - q).norm())
+            .collect();
+        let mut sorted: Vec<f64> = d
+            .iter()
+            .zip(w0)
+            .filter(|(_, &wi)| wi > 0.0)
+            .map(|(v, _)| *v)
+            .collect();
+        sorted.sort_by(|a, b| a.total_cmp(b));
+        let med = sorted
+            .get(sorted.len() / 2)
+            .copied()
+            .unwrap_or(0.0)
+            .max(1e-12);
+        let c2 = (2.0 * med).powi(2);
+        for ((wi, &wo), di) in w.iter_mut().zip(w0).zip(&d) {
+            *wi = wo / (1.0 + di * di / c2);
+        }
+    }
+    Ok(sim)
+}
+
+/// Per-joint rotations from dominant-vertex Procrustes, parents first. `targets` are
+/// in the model frame (the similarity undone), `w` per vertex (0 = unusable).
+/// Returns local rotations and a model-frame root offset to fold into t.
+pub(crate) fn part_rotations(
+    fm: &FitModel,
+    rest_verts: &[[f32; 3]],
+    rest_joints: &[Vector3<f64>],
+    targets: &[Vector3<f64>],
+    w: &[f64],
+) -> (Vec<Matrix3<f64>>, Vector3<f64>) {
+    let nj = fm.num_joints();
+    let mut members: Vec<Vec<usize>> = vec![Vec::new(); nj];
+    for (v, &(j, wd)) in fm.dominant.iter().enumerate() {
+        if wd >= 0.5 && w[v] > 0.0 {
+            members[j as usize].push(v);
+        }
+    }
+    let mut world: Vec<Matrix3<f64>> = Vec::with_capacity(nj);
+    let mut pos: Vec<Vector3<f64>> = Vec::with_capacity(nj);
+    let mut local = Vec::with_capacity(nj);
+    let mut root_offset = Vector3::zeros();
+    for c in 0..nj {
+        let (wp, g) = match fm.parents[c] {
+            None => (Matrix3::identity(), rest_joints[c]),
+            Some(p) => (
+                world[p],
+                pos[p] + world[p] * (rest_joints[c] - rest_joints[p]),
+            ),
+        };
+        let pts = &members[c];
+        let mut wc = wp;
+        let mut gc = g;
+        if pts.len() >= 4 {
+            let xv = |v: usize| {
+                Vector3::new(
+                    rest_verts[v][0] as f64,
+                    rest_verts[v][1] as f64,
+                    rest_verts[v][2] as f64,
+                )
+            };
+            // Root: free pivot (centroids), which also corrects the translation.
+            let (cx, cy) = if fm.parents[c].is_none() {
+                let ws: f64 = pts.iter().map(|&v| w[v]).sum();
+                (
+                    pts.iter().map(|&v| xv(v) * w[v]).sum::<Vector3<f64>>() / ws,
+                    pts.iter().map(|&v| targets[v] * w[v]).sum::<Vector3<f64>>() / ws,
+                )
+            } else {
+                (rest_joints[c], g)
+            };
+            let mut m = Matrix3::zeros();
+            for &v in pts {
+                m += (targets[v] - cy) * (xv(v) - cx).transpose() * w[v];
+            }
+            let sv = m.svd(false, false).singular_values;
+            // Too few distinct directions (a point blob): keep the parent's orientation.
+            if sv[0] > 0.0 && sv[1] > 1e-3 * sv[0] {
+                wc = kabsch(&m, false).0;
+            }
+            if fm.parents[c].is_none() {
+                gc = cy + wc * (rest_joints[c] - cx);
+                root_offset = gc - rest_joints[c];
+            }
+        }
+        local.push(wp.transpose() * wc);
+        world.push(wc);
+        pos.push(gc);
+    }
+    (local, root_offset)
+}
+
+/// The full closed-form initial state.
+pub(crate) fn initial_state(
+    fm: &FitModel,
+    targets: &[Vector3<f64>],
+    w: &[f64],
+    k: usize,
+    rotation: Option<Matrix3<f64>>,
+    scale: Option<f64>,
+) -> Result<State, FitError> {
+    let model = fm.model;
+    let x: Vec<Vector3<f64>> = model
+        .template
+        .iter()
+        .map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+        .collect();
+    let sim = similarity(&x, targets, w, rotation, scale)?;
+    let rig = &model.rigs[fm.rig];
+    let rest_joints: Vec<Vector3<f64>> = rig
+        .joint_template
+        .iter()
+        .map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+        .collect();
+    let local_targets: Vec<Vector3<f64>> = targets
+        .iter()
+        .map(|q| sim.r.transpose() * (q - sim.t) / sim.s)
+        .collect();
+    let (rots, off) = part_rotations(fm, &model.template, &rest_joints, &local_targets, w);
+    Ok(State {
+        log_s: sim.s.ln(),
+        r0: sim.r,
+        t: sim.t + sim.r * off * sim.s,
+        rots,
+        beta: vec![0.0; k],
+    })
+}

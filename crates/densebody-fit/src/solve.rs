@@ -1,0 +1,318 @@
+//! Levenberg-Marquardt on iteratively re-weighted least squares (robust rho), with a
+//! shape prior, a weak pose prior and soft joint limits.
+
+use crate::eval::{jacobian, num_params, pose_input, Frame, Scratch, State, VertexSet};
+use crate::prepared::FitModel;
+use crate::Robust;
+use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector3};
+use rayon::prelude::*;
+
+/// One residual: slot `slot` of the vertex set should land on `target` (input frame).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Corr {
+    pub slot: u32,
+    pub target: [f32; 3],
+    pub weight: f32,
+}
+
+/// Solver settings (priors are in metres^2 per unit, see `FitOptions`).
+#[derive(Debug, Clone)]
+pub(crate) struct SolveOptions {
+    pub robust: Robust,
+    pub iterations: usize,
+    pub beta_prior: f64,
+    pub pose_prior: f64,
+    pub limit_weight: f64,
+    /// Per joint, per axis-angle component, [lo, hi] (radians).
+    pub limits: Vec<[[f32; 2]; 3]>,
+    pub fix_scale: bool,
+    pub fix_shape: bool,
+    /// Input units per metre at the start (fixes the data term's units).
+    pub s_ref: f64,
+    /// Smallest robust scale, metres.
+    pub c_min: f64,
+    pub tolerance: f64,
+}
+
+/// What one solve did.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct SolveStats {
+    pub iterations: usize,
+    pub converged: bool,
+}
+
+fn residual_norms(fm: &FitModel, set: &VertexSet, fr: &Frame, corr: &[Corr]) -> Vec<f32> {
+    corr.par_iter()
+        .map(|c| (pose_input(fm, set, fr, c.slot as usize) - Vector3::from(c.target)).norm())
+        .collect()
+}
+
+/// Weighted median of the residual norms (zero weights ignored).
+fn median(norms: &[f32], corr: &[Corr]) -> f64 {
+    let mut v: Vec<f32> = norms
+        .iter()
+        .zip(corr)
+        .filter(|(_, c)| c.weight > 0.0)
+        .map(|(n, _)| *n)
+        .collect();
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mid = v.len() / 2;
+    let (_, m, _) = v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    *m as f64
+}
+
+/// Robust rho(r) / c^2-free form, scaled so rho(r) ~ r^2 / 2 for small r, and the IRLS weight.
+fn rho(robust: Robust, r2: f64, c2: f64) -> (f64, f64) {
+    match robust {
+        Robust::None => (0.5 * r2, 1.0),
+        Robust::Cauchy => (0.5 * c2 * (r2 / c2).ln_1p(), 1.0 / (1.0 + r2 / c2)),
+        Robust::GemanMcClure => {
+            let d = 1.0 + r2 / c2;
+            (0.5 * r2 / d, 1.0 / (d * d))
+        }
+    }
+}
+
+/// Inverse right Jacobian of SO(3) at theta: d log(R exp(delta)) / d delta.
+fn jr_inv(th: &Vector3<f64>) -> Matrix3<f64> {
+    let a = th.norm();
+    let k = th.cross_matrix();
+    if a < 1e-6 {
+        return Matrix3::identity() + k * 0.5;
+    }
+    let a = a.min(3.1);
+    let coef = 1.0 / (a * a) - (1.0 + a.cos()) / (2.0 * a * a.sin());
+    Matrix3::identity() + k * 0.5 + k * k * coef
+}
+
+fn log_rot(r: &Matrix3<f64>) -> Vector3<f64> {
+    Rotation3::from_matrix_unchecked(*r).scaled_axis()
+}
+
+/// Prior energy of the pose and shape (and, with `h`/`g`, its Gauss-Newton terms).
+fn prior(
+    fm: &FitModel,
+    st: &State,
+    o: &SolveOptions,
+    mut hg: Option<(&mut DMatrix<f64>, &mut DVector<f64>)>,
+) -> f64 {
+    let nj = fm.num_joints();
+    let mut e = 0.0;
+    if !o.fix_shape {
+        for (kk, &b) in st.beta.iter().enumerate() {
+            e += 0.5 * o.beta_prior * b * b;
+            if let Some((h, g)) = hg.as_mut() {
+                let col = 4 + 3 * nj + kk;
+                h[(col, col)] += o.beta_prior;
+                g[col] += o.beta_prior * b;
+            }
+        }
+    }
+    for c in 1..nj {
+        let th = log_rot(&st.rots[c]);
+        // Residual vector: sqrt(pose_prior) theta and sqrt(limit) * excess over the box.
+        let mut res = [0.0f64; 6];
+        let mut wts = [o.pose_prior, o.pose_prior, o.pose_prior, 0.0, 0.0, 0.0];
+        for a in 0..3 {
+            res[a] = th[a];
+            let [lo, hi] = o.limits[c][a];
+            let (lo, hi) = (lo as f64, hi as f64);
+            if th[a] > hi {
+                res[3 + a] = th[a] - hi;
+                wts[3 + a] = o.limit_weight;
+            } else if th[a] < lo {
+                res[3 + a] = th[a] - lo;
+                wts[3 + a] = o.limit_weight;
+            }
+        }
+        for a in 0..6 {
+            e += 0.5 * wts[a] * res[a] * res[a];
+        }
+        if let Some((h, g)) = hg.as_mut() {
+            let jr = jr_inv(&th);
+            let base = 4 + 3 * c;
+            for a in 0..6 {
+                if wts[a] == 0.0 {
+                    continue;
+                }
+                let row = jr.row(a % 3);
+                for i in 0..3 {
+                    g[base + i] += wts[a] * res[a] * row[i];
+                    for j in 0..3 {
+                        h[(base + i, base + j)] += wts[a] * row[i] * row[j];
+                    }
+                }
+            }
+        }
+    }
+    e
+}
+
+fn data_cost(norms: &[f32], corr: &[Corr], o: &SolveOptions, c2: f64, wsum: f64) -> f64 {
+    let inv = 1.0 / (o.s_ref * o.s_ref * wsum);
+    norms
+        .iter()
+        .zip(corr)
+        .map(|(&n, c)| c.weight as f64 * rho(o.robust, (n as f64).powi(2), c2).0)
+        .sum::<f64>()
+        * inv
+}
+
+/// A^T A and A^T r for a row-major A (rows x n), split over two threads.
+fn normal_equations(a: &[f32], r: &[f32], n: usize) -> (DMatrix<f64>, DVector<f64>) {
+    let rows = r.len();
+    let half = (rows / 2 / 3) * 3;
+    let ata = |a: &[f32], m: usize| {
+        let mut c = vec![0.0f32; n * n];
+        if m > 0 {
+            // SAFETY: A is m x n row-major; A^T is read with strides (1, n); C is n x n.
+            unsafe {
+                matrixmultiply::sgemm(
+                    n,
+                    m,
+                    n,
+                    1.0,
+                    a.as_ptr(),
+                    1,
+                    n as isize,
+                    a.as_ptr(),
+                    n as isize,
+                    1,
+                    0.0,
+                    c.as_mut_ptr(),
+                    n as isize,
+                    1,
+                );
+            }
+        }
+        c
+    };
+    let (c1, c2) = rayon::join(
+        || ata(&a[..half * n], half),
+        || ata(&a[half * n..], rows - half),
+    );
+    let h = DMatrix::from_fn(n, n, |i, j| c1[i * n + j] as f64 + c2[i * n + j] as f64);
+    let mut g = DVector::zeros(n);
+    for (row, &ri) in a.chunks_exact(n).zip(r) {
+        if ri == 0.0 {
+            continue;
+        }
+        for (gj, &aj) in g.iter_mut().zip(row) {
+            *gj += (aj * ri) as f64;
+        }
+    }
+    (h, g)
+}
+
+fn apply(st: &State, d: &DVector<f64>, nj: usize) -> State {
+    let mut s = st.clone();
+    s.log_s += d[0];
+    s.t += Vector3::new(d[1], d[2], d[3]);
+    for c in 0..nj {
+        let dv = Vector3::new(d[4 + 3 * c], d[5 + 3 * c], d[6 + 3 * c]);
+        s.rots[c] *= Rotation3::new(dv).into_inner();
+    }
+    for (kk, b) in s.beta.iter_mut().enumerate() {
+        *b += d[4 + 3 * nj + kk];
+    }
+    s
+}
+
+/// Minimises the robust data term plus priors over the correspondences, in place.
+pub(crate) fn solve(
+    fm: &FitModel,
+    set: &VertexSet,
+    corr: &[Corr],
+    st: &mut State,
+    o: &SolveOptions,
+) -> SolveStats {
+    let nj = fm.num_joints();
+    let k = st.beta.len();
+    let n = num_params(nj, k);
+    let wsum: f64 = corr.iter().map(|c| c.weight as f64).sum::<f64>().max(1e-12);
+    let mut a = vec![0.0f32; corr.len() * 3 * n];
+    let mut r = vec![0.0f32; corr.len() * 3];
+    let mut lambda = 1e-4;
+    let mut stats = SolveStats {
+        iterations: 0,
+        converged: false,
+    };
+    let mut fr = Frame::new(fm, st);
+    let mut norms = residual_norms(fm, set, &fr, corr);
+    for it in 0..o.iterations {
+        stats.iterations = it + 1;
+        let c = (3.0 * median(&norms, corr)).max(o.c_min * o.s_ref);
+        let c2 = c * c;
+        let scale = 1.0 / (o.s_ref * o.s_ref * wsum);
+        a.fill(0.0);
+        let robust = o.robust;
+        a.par_chunks_mut(3 * n)
+            .zip(r.par_chunks_mut(3))
+            .zip(corr.par_iter().zip(norms.par_iter()))
+            .for_each_init(
+                || Scratch::new(nj),
+                |sc, ((rows, rr), (cr, &nrm))| {
+                    let w = cr.weight as f64 * rho(robust, (nrm as f64).powi(2), c2).1 * scale;
+                    let sw = w.sqrt() as f32;
+                    let y = jacobian(fm, set, &fr, cr.slot as usize, sw, rows, sc);
+                    for q in 0..3 {
+                        rr[q] = (y[q] - cr.target[q]) * sw;
+                    }
+                },
+            );
+        let (mut h, mut g) = normal_equations(&a, &r, n);
+        let cost0 = data_cost(&norms, corr, o, c2, wsum) + prior(fm, st, o, Some((&mut h, &mut g)));
+        let mut fixed: Vec<usize> = Vec::new();
+        if o.fix_scale {
+            fixed.push(0);
+        }
+        if o.fix_shape {
+            fixed.extend(4 + 3 * nj..n);
+        }
+        for &f in &fixed {
+            h.row_mut(f).fill(0.0);
+            h.column_mut(f).fill(0.0);
+            h[(f, f)] = 1.0;
+            g[f] = 0.0;
+        }
+        let mut accepted = false;
+        while lambda < 1e10 {
+            let mut hd = h.clone();
+            for i in 0..n {
+                hd[(i, i)] += lambda * h[(i, i)] + 1e-12;
+            }
+            let Some(ch) = hd.cholesky() else {
+                lambda *= 10.0;
+                continue;
+            };
+            let d = -ch.solve(&g);
+            let cand = apply(st, &d, nj);
+            let fr2 = Frame::new(fm, &cand);
+            let norms2 = residual_norms(fm, set, &fr2, corr);
+            let cost1 = data_cost(&norms2, corr, o, c2, wsum) + prior(fm, &cand, o, None);
+            if cost1.is_finite() && cost1 <= cost0 {
+                let rel = (cost0 - cost1) / cost0.max(1e-300);
+                *st = cand;
+                fr = fr2;
+                norms = norms2;
+                lambda = (lambda / 4.0).max(1e-9);
+                accepted = true;
+                if rel < o.tolerance && d.norm() < 1e-4 {
+                    stats.converged = true;
+                }
+                break;
+            }
+            lambda *= 8.0;
+        }
+        if !accepted {
+            // No step decreases the cost: at a minimum to numerical precision.
+            stats.converged = true;
+        }
+        if stats.converged {
+            break;
+        }
+    }
+    stats
+}
