@@ -1,0 +1,140 @@
+//! Inference network: BN folded into conv weights and biases, ReLU and residual adds
+//! fused into the GEMM epilogue, activations in a few reused ping-pong buffers.
+
+use crate::kernels::conv::{self, ConvGeom, Epilogue, Workspace};
+use crate::kernels::{pool, upsample};
+use crate::layers::{BatchNorm2d, Conv2d, UpsampleMode};
+use crate::net::DenseBodyNet;
+use crate::tensor::Tensor;
+use crate::NetError;
+use std::sync::Mutex;
+
+/// A conv with its BN folded in.
+struct FConv {
+    cin: usize,
+    cout: usize,
+    k: usize,
+    stride: usize,
+    pad: usize,
+    up: usize,
+    w: Vec<f32>,
+    b: Vec<f32>,
+    relu: bool,
+}
+
+impl FConv {
+    fn new(c: &Conv2d, bn: Option<&BatchNorm2d>, relu: bool) -> Self {
+        let mut w = c.weight.data.clone();
+        let mut b = c.bias.as_ref().map(|b| b.data.clone()).unwrap_or_else(|| vec![0.0; c.cout]);
+        if let Some(bn) = bn {
+            let (scale, shift) = bn.fold();
+            for row in w.chunks_exact_mut(c.cout) {
+                row.iter_mut().zip(&scale).for_each(|(v, s)| *v *= s);
+            }
+            for o in 0..c.cout {
+                b[o] = b[o] * scale[o] + shift[o];
+            }
+        }
+        FConv { cin: c.cin, cout: c.cout, k: c.k, stride: c.stride, pad: c.pad, up: c.up, w, b, relu }
+    }
+
+    fn run(&self, x: &Tensor, out: &mut Tensor, residual: Option<&Tensor>, ws: &mut Workspace) -> Result<(), NetError> {
+        let g = ConvGeom::new(x.n, x.h, x.w, self.cin, self.cout, self.k, self.stride, self.pad, self.up)
+            .filter(|_| x.c == self.cin)
+            .ok_or_else(|| NetError::Shape(format!("inference conv cannot take a {}x{}x{} input", x.h, x.w, x.c)))?;
+        out.resize(g.n, g.ho, g.wo, g.cout);
+        let ep = Epilogue { bias: Some(&self.b), residual: residual.map(|r| r.data.as_slice()), relu: self.relu };
+        conv::conv_forward(&g, &x.data, &self.w, &ep, &mut out.data, ws);
+        Ok(())
+    }
+}
+
+struct FBlock {
+    c1: FConv,
+    c2: FConv,
+    down: Option<FConv>,
+}
+
+struct Bufs {
+    ws: Workspace,
+    a: Tensor,
+    b: Tensor,
+    c: Tensor,
+    d: Tensor,
+}
+
+/// A folded, inference-only DenseBody network. Safe to share between threads
+/// (calls are serialised on its buffers).
+pub struct InferNet {
+    stem: FConv,
+    blocks: Vec<FBlock>,
+    decoder: Vec<FConv>,
+    bilinear: bool,
+    head: FConv,
+    bufs: Mutex<Bufs>,
+}
+
+impl InferNet {
+    pub fn from_net(net: &DenseBodyNet) -> Self {
+        InferNet {
+            stem: FConv::new(&net.stem, Some(&net.stem_bn), true),
+            blocks: net
+                .blocks
+                .iter()
+                .map(|b| FBlock {
+                    c1: FConv::new(&b.conv1, Some(&b.bn1), true),
+                    c2: FConv::new(&b.conv2, Some(&b.bn2), true),
+                    down: b.down.as_ref().map(|(c, n)| FConv::new(c, Some(n), false)),
+                })
+                .collect(),
+            decoder: net.decoder.iter().map(|d| FConv::new(&d.conv, Some(&d.bn), true)).collect(),
+            bilinear: net.cfg.upsample == UpsampleMode::Bilinear,
+            head: FConv::new(&net.head, None, false),
+            bufs: Mutex::new(Bufs {
+                ws: Workspace::new(),
+                a: Tensor::default(),
+                b: Tensor::default(),
+                c: Tensor::default(),
+                d: Tensor::default(),
+            }),
+        }
+    }
+
+    /// Runs the network on an N x H x W x 3 batch.
+    pub fn run(&self, x: &Tensor) -> Result<Tensor, NetError> {
+        let mut guard = self.bufs.lock().unwrap_or_else(|e| e.into_inner());
+        let Bufs { ws, a, b, c, d } = &mut *guard;
+        self.stem.run(x, a, None, ws)?;
+        let (ho, wo) = match (pool::pool_out(a.h, 3, 2, 1), pool::pool_out(a.w, 3, 2, 1)) {
+            (Some(h), Some(w)) => (h, w),
+            _ => return Err(NetError::Shape("input too small for the stem pooling".into())),
+        };
+        b.resize(a.n, ho, wo, a.c);
+        pool::maxpool_forward(&a.data, a.n, a.h, a.w, a.c, 3, 2, 1, &mut b.data, None);
+        // Invariant: the current activation is in `b`.
+        for blk in &self.blocks {
+            blk.c1.run(b, c, None, ws)?;
+            match &blk.down {
+                Some(dn) => {
+                    dn.run(b, d, None, ws)?;
+                    blk.c2.run(c, a, Some(d), ws)?;
+                }
+                None => blk.c2.run(c, a, Some(b), ws)?,
+            }
+            std::mem::swap(a, b);
+        }
+        for dc in &self.decoder {
+            if self.bilinear {
+                c.resize(b.n, b.h * 2, b.w * 2, b.c);
+                upsample::bilinear_forward(&b.data, b.n, b.h, b.w, b.c, b.h * 2, b.w * 2, &mut c.data);
+                dc.run(c, a, None, ws)?;
+            } else {
+                dc.run(b, a, None, ws)?;
+            }
+            std::mem::swap(a, b);
+        }
+        let mut out = Tensor::default();
+        self.head.run(b, &mut out, None, ws)?;
+        Ok(out)
+    }
+}

@@ -1,0 +1,362 @@
+//! NHWC convolution through im2col + GEMM, forward and backward.
+//!
+//! Work is split in units of (image, band of output rows). Each worker builds the
+//! im2col tile of its band in its own reusable buffer and multiplies it with the
+//! weight matrix (HWIO, i.e. `K x Cout` with `K = kh * kw * Cin`), so the im2col
+//! matrix never exists whole. The input gradient is `dY * W^T` per tile followed by
+//! a col2im scatter-add; bands of one image overlap in the input, so even and odd
+//! bands run in two phases. An optional nearest-neighbour upsampling of the input
+//! (`up`) is folded into the index arithmetic: the decoder never materialises it.
+
+use super::gemm::{gemm, Mat};
+use super::par::{run_units, threads, SyncPtr};
+use rayon::prelude::*;
+
+/// Shape of one convolution (square kernel, equal strides and padding).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConvGeom {
+    pub n: usize,
+    /// Stored input height and width (before the `up` factor).
+    pub h: usize,
+    pub w: usize,
+    pub cin: usize,
+    pub cout: usize,
+    pub k: usize,
+    pub stride: usize,
+    pub pad: usize,
+    /// Nearest-neighbour upsampling factor applied to the input first (1 = none).
+    pub up: usize,
+    pub ho: usize,
+    pub wo: usize,
+}
+
+impl ConvGeom {
+    /// Geometry of a convolution; `None` when the kernel does not fit the input.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(n: usize, h: usize, w: usize, cin: usize, cout: usize, k: usize, stride: usize, pad: usize, up: usize) -> Option<Self> {
+        let (lh, lw) = (h * up, w * up);
+        if stride == 0 || up == 0 || lh + 2 * pad < k || lw + 2 * pad < k {
+            return None;
+        }
+        let ho = (lh + 2 * pad - k) / stride + 1;
+        let wo = (lw + 2 * pad - k) / stride + 1;
+        Some(ConvGeom { n, h, w, cin, cout, k, stride, pad, up, ho, wo })
+    }
+    /// Inner GEMM dimension.
+    pub fn kdim(&self) -> usize {
+        self.k * self.k * self.cin
+    }
+    /// Output rows (pixels) over the batch.
+    pub fn rows(&self) -> usize {
+        self.n * self.ho * self.wo
+    }
+    /// Multiply-adds of the forward pass.
+    pub fn macs(&self) -> u64 {
+        (self.rows() * self.kdim() * self.cout) as u64
+    }
+    fn is_pointwise(&self) -> bool {
+        self.k == 1 && self.stride == 1 && self.pad == 0 && self.up == 1
+    }
+}
+
+/// Per-worker reusable buffers.
+#[derive(Default)]
+pub struct ThreadBufs {
+    a: Vec<f32>,
+    d: Vec<f32>,
+    gw: Vec<f32>,
+}
+
+/// Scratch shared by all layers of a network: one set of buffers per worker.
+pub struct Workspace {
+    bufs: Vec<ThreadBufs>,
+}
+
+impl Default for Workspace {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Workspace {
+    pub fn new() -> Self {
+        Workspace {
+            bufs: (0..threads()).map(|_| ThreadBufs::default()).collect(),
+        }
+    }
+    /// Bytes currently held.
+    pub fn bytes(&self) -> usize {
+        self.bufs
+            .iter()
+            .map(|b| 4 * (b.a.capacity() + b.d.capacity() + b.gw.capacity()))
+            .sum()
+    }
+}
+
+fn grow(v: &mut Vec<f32>, len: usize) -> &mut [f32] {
+    if v.len() < len {
+        v.resize(len, 0.0);
+    }
+    &mut v[..len]
+}
+
+/// What to apply to each output tile while it is still in cache.
+#[derive(Clone, Copy, Default)]
+pub struct Epilogue<'a> {
+    /// Per-output-channel bias.
+    pub bias: Option<&'a [f32]>,
+    /// A tensor of the output's shape to add (a residual connection).
+    pub residual: Option<&'a [f32]>,
+    pub relu: bool,
+}
+
+impl Epilogue<'_> {
+    fn apply(&self, y: &mut [f32], off: usize, cout: usize) {
+        if self.bias.is_none() && self.residual.is_none() && !self.relu {
+            return;
+        }
+        for (r, row) in y.chunks_exact_mut(cout).enumerate() {
+            if let Some(b) = self.bias {
+                row.iter_mut().zip(b).for_each(|(v, b)| *v += b);
+            }
+            if let Some(res) = self.residual {
+                let s = &res[off + r * cout..off + (r + 1) * cout];
+                row.iter_mut().zip(s).for_each(|(v, s)| *v += s);
+            }
+            if self.relu {
+                row.iter_mut().for_each(|v| *v = v.max(0.0));
+            }
+        }
+    }
+}
+
+/// A band of output rows of one image.
+#[derive(Clone, Copy, Debug)]
+struct Unit {
+    b: usize,
+    oh0: usize,
+    oh1: usize,
+}
+
+/// Splits the output into bands of roughly `target` im2col floats, at least `min_h`
+/// rows each; returns (even bands, odd bands).
+fn plan(g: &ConvGeom, min_h: usize) -> (Vec<Unit>, Vec<Unit>) {
+    // Big enough that the GEMM amortises packing the weights, small enough for L2.
+    let target_rows = 192usize.max((96 * 1024) / g.kdim().max(1));
+    let mut bh = target_rows.div_ceil(g.wo).max(min_h).max(1);
+    // Keep every worker busy when the batch is small.
+    let want_units = 2 * threads();
+    while bh > min_h.max(1) && g.n * g.ho.div_ceil(bh) < want_units {
+        bh = (bh / 2).max(min_h.max(1));
+    }
+    let (mut even, mut odd) = (Vec::new(), Vec::new());
+    for b in 0..g.n {
+        let mut oh0 = 0;
+        let mut i = 0;
+        while oh0 < g.ho {
+            let oh1 = (oh0 + bh).min(g.ho);
+            let u = Unit { b, oh0, oh1 };
+            if i % 2 == 0 {
+                even.push(u)
+            } else {
+                odd.push(u)
+            }
+            oh0 = oh1;
+            i += 1;
+        }
+    }
+    (even, odd)
+}
+
+/// Writes the im2col rows of output rows `oh0..oh1` of image `b` into `a` (row stride K).
+fn im2col(g: &ConvGeom, x: &[f32], b: usize, oh0: usize, oh1: usize, a: &mut [f32]) {
+    let (kd, cin, up) = (g.kdim(), g.cin, g.up);
+    let (lh, lw) = ((g.h * up) as isize, (g.w * up) as isize);
+    let img = &x[b * g.h * g.w * cin..(b + 1) * g.h * g.w * cin];
+    for oh in oh0..oh1 {
+        for ow in 0..g.wo {
+            let row = &mut a[((oh - oh0) * g.wo + ow) * kd..][..kd];
+            for ki in 0..g.k {
+                let ih = (oh * g.stride + ki) as isize - g.pad as isize;
+                for kj in 0..g.k {
+                    let iw = (ow * g.stride + kj) as isize - g.pad as isize;
+                    let dst = &mut row[(ki * g.k + kj) * cin..][..cin];
+                    if ih < 0 || iw < 0 || ih >= lh || iw >= lw {
+                        dst.fill(0.0);
+                    } else {
+                        let src = ((ih as usize / up) * g.w + iw as usize / up) * cin;
+                        dst.copy_from_slice(&img[src..src + cin]);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Adds the columns `d` (rows of output rows `oh0..oh1`, image `b`) back into `gx`.
+///
+/// # Safety
+/// No other thread may write the input rows this band reads meanwhile.
+unsafe fn col2im_add(g: &ConvGeom, d: &[f32], b: usize, oh0: usize, oh1: usize, gx: SyncPtr) {
+    let (kd, cin, up) = (g.kdim(), g.cin, g.up);
+    let (lh, lw) = ((g.h * up) as isize, (g.w * up) as isize);
+    let base = b * g.h * g.w * cin;
+    for oh in oh0..oh1 {
+        for ow in 0..g.wo {
+            let row = &d[((oh - oh0) * g.wo + ow) * kd..][..kd];
+            for ki in 0..g.k {
+                let ih = (oh * g.stride + ki) as isize - g.pad as isize;
+                if ih < 0 || ih >= lh {
+                    continue;
+                }
+                for kj in 0..g.k {
+                    let iw = (ow * g.stride + kj) as isize - g.pad as isize;
+                    if iw < 0 || iw >= lw {
+                        continue;
+                    }
+                    let off = base + ((ih as usize / up) * g.w + iw as usize / up) * cin;
+                    // SAFETY: in bounds by the checks above; exclusivity per the contract.
+                    let dst = unsafe { gx.slice(off, cin) };
+                    let src = &row[(ki * g.k + kj) * cin..][..cin];
+                    dst.iter_mut().zip(src).for_each(|(o, s)| *o += s);
+                }
+            }
+        }
+    }
+}
+
+fn check_len(what: &str, got: usize, want: usize) {
+    assert_eq!(got, want, "conv {what}: {got} values, expected {want}");
+}
+
+/// `y = epilogue(conv(x, w))`. `x`: NHWC input, `w`: `K x Cout`, `y`: NHWC output.
+pub fn conv_forward(g: &ConvGeom, x: &[f32], w: &[f32], ep: &Epilogue, y: &mut [f32], ws: &mut Workspace) {
+    let kd = g.kdim();
+    check_len("input", x.len(), g.n * g.h * g.w * g.cin);
+    check_len("weight", w.len(), kd * g.cout);
+    check_len("output", y.len(), g.rows() * g.cout);
+    if let Some(b) = ep.bias {
+        check_len("bias", b.len(), g.cout);
+    }
+    if let Some(r) = ep.residual {
+        check_len("residual", r.len(), y.len());
+    }
+    if g.is_pointwise() {
+        gemm(g.rows(), g.cout, kd, Mat::rows(x, kd), Mat::rows(w, g.cout), y, g.cout, false, true);
+        y.par_chunks_mut(g.cout * 256)
+            .enumerate()
+            .for_each(|(i, t)| ep.apply(t, i * g.cout * 256, g.cout));
+        return;
+    }
+    let (even, odd) = plan(g, 1);
+    let units: Vec<Unit> = even.into_iter().chain(odd).collect();
+    if units.len() < threads() {
+        // Too few bands to split: one im2col, one multi-threaded GEMM.
+        let a = grow(&mut ws.bufs[0].a, g.rows() * kd);
+        for b in 0..g.n {
+            let per = g.ho * g.wo * kd;
+            im2col(g, x, b, 0, g.ho, &mut a[b * per..(b + 1) * per]);
+        }
+        gemm(g.rows(), g.cout, kd, Mat::rows(a, kd), Mat::rows(w, g.cout), y, g.cout, false, true);
+        ep.apply(y, 0, g.cout);
+        return;
+    }
+    let yp = SyncPtr(y.as_mut_ptr());
+    run_units(&mut ws.bufs, &units, |tb, u| {
+        let m = (u.oh1 - u.oh0) * g.wo;
+        let a = grow(&mut tb.a, m * kd);
+        im2col(g, x, u.b, u.oh0, u.oh1, a);
+        let off = ((u.b * g.ho) + u.oh0) * g.wo * g.cout;
+        // SAFETY: bands cover disjoint output rows.
+        let yt = unsafe { yp.slice(off, m * g.cout) };
+        gemm(m, g.cout, kd, Mat::rows(a, kd), Mat::rows(w, g.cout), yt, g.cout, false, false);
+        ep.apply(yt, off, g.cout);
+    });
+}
+
+/// Gradients of a convolution: `gw += dL/dw`, `gb += dL/db` when given, and
+/// `gx = dL/dx` (overwritten) when given. `gy` is dL/dy (NHWC).
+#[allow(clippy::too_many_arguments)]
+pub fn conv_backward(
+    g: &ConvGeom,
+    x: &[f32],
+    w: &[f32],
+    gy: &[f32],
+    gw: &mut [f32],
+    gb: Option<&mut [f32]>,
+    gx: Option<&mut [f32]>,
+    ws: &mut Workspace,
+) {
+    let kd = g.kdim();
+    check_len("input", x.len(), g.n * g.h * g.w * g.cin);
+    check_len("weight", w.len(), kd * g.cout);
+    check_len("weight grad", gw.len(), kd * g.cout);
+    check_len("output grad", gy.len(), g.rows() * g.cout);
+    if let Some(gb) = gb {
+        check_len("bias grad", gb.len(), g.cout);
+        let sums = super::bn::channel_sums(gy, g.cout);
+        gb.iter_mut().zip(&sums).for_each(|(o, s)| *o += *s as f32);
+    }
+    if let Some(gx) = &gx {
+        check_len("input grad", gx.len(), x.len());
+    }
+    if g.is_pointwise() {
+        gemm(kd, g.cout, g.rows(), Mat::trans(x, kd), Mat::rows(gy, g.cout), gw, g.cout, true, true);
+        if let Some(gx) = gx {
+            gemm(g.rows(), kd, g.cout, Mat::rows(gy, g.cout), Mat::trans(w, g.cout), gx, kd, false, true);
+        }
+        return;
+    }
+    let (even, odd) = plan(g, g.k + g.up);
+    if even.len() + odd.len() < threads() {
+        let m = g.rows();
+        let tb = &mut ws.bufs[0];
+        let a = grow(&mut tb.a, m * kd);
+        let per = g.ho * g.wo * kd;
+        for b in 0..g.n {
+            im2col(g, x, b, 0, g.ho, &mut a[b * per..(b + 1) * per]);
+        }
+        gemm(kd, g.cout, m, Mat::trans(a, kd), Mat::rows(gy, g.cout), gw, g.cout, true, true);
+        if let Some(gx) = gx {
+            let d = grow(&mut tb.d, m * kd);
+            gemm(m, kd, g.cout, Mat::rows(gy, g.cout), Mat::trans(w, g.cout), d, kd, false, true);
+            gx.fill(0.0);
+            let gxp = SyncPtr(gx.as_mut_ptr());
+            for b in 0..g.n {
+                // SAFETY: single-threaded here.
+                unsafe { col2im_add(g, &d[b * per..(b + 1) * per], b, 0, g.ho, gxp) };
+            }
+        }
+        return;
+    }
+    let gxp = gx.map(|gx| {
+        super::par::zero(gx);
+        SyncPtr(gx.as_mut_ptr())
+    });
+    for tb in ws.bufs.iter_mut() {
+        grow(&mut tb.gw, kd * g.cout).fill(0.0);
+    }
+    for phase in [&even, &odd] {
+        run_units(&mut ws.bufs, phase, |tb, u| {
+            let m = (u.oh1 - u.oh0) * g.wo;
+            let a = grow(&mut tb.a, m * kd);
+            im2col(g, x, u.b, u.oh0, u.oh1, a);
+            let gyt = &gy[((u.b * g.ho) + u.oh0) * g.wo * g.cout..][..m * g.cout];
+            let gwt = &mut tb.gw[..kd * g.cout];
+            gemm(kd, g.cout, m, Mat::trans(a, kd), Mat::rows(gyt, g.cout), gwt, g.cout, true, false);
+            if let Some(gxp) = gxp {
+                let d = grow(&mut tb.d, m * kd);
+                gemm(m, kd, g.cout, Mat::rows(gyt, g.cout), Mat::trans(w, g.cout), d, kd, false, false);
+                // SAFETY: bands of one phase are >= k + up rows apart, so their
+                // input rows are disjoint; other images are disjoint anyway.
+                unsafe { col2im_add(g, d, u.b, u.oh0, u.oh1, gxp) };
+            }
+        });
+    }
+    let n = kd * g.cout;
+    for tb in ws.bufs.iter() {
+        gw.par_chunks_mut(4096)
+            .zip(tb.gw[..n].par_chunks(4096))
+            .for_each(|(o, p)| o.iter_mut().zip(p).for_each(|(o, p)| *o += p));
+    }
+}

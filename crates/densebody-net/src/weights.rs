@@ -1,0 +1,180 @@
+//! Checkpoints: safetensors with PyTorch state-dict names and layouts (conv weights
+//! OIHW, BN `weight/bias/running_mean/running_var/num_batches_tracked`), so weights
+//! can be exchanged with the reference model. Metadata records the architecture.
+
+use crate::layers::UpsampleMode;
+use crate::net::{DenseBodyNet, Module, NetConfig, ARCHITECTURE};
+use crate::NetError;
+use safetensors::tensor::{Dtype, TensorView};
+use safetensors::SafeTensors;
+use std::collections::HashMap;
+use std::path::Path;
+
+/// One state-dict entry.
+#[derive(Clone, Debug, PartialEq)]
+pub enum StateValue {
+    F32 { shape: Vec<usize>, data: Vec<f32> },
+    I64(i64),
+}
+
+fn f32_bytes(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+impl DenseBodyNet {
+    /// The state dict, PyTorch names and layouts, in PyTorch's order.
+    pub fn state_dict(&self) -> Vec<(String, StateValue)> {
+        let mut out = Vec::new();
+        for (name, m) in self.modules() {
+            match m {
+                Module::Conv(c) => {
+                    out.push((format!("{name}.weight"), StateValue::F32 { shape: c.torch_shape(), data: c.weight_oihw() }));
+                    if let Some(b) = &c.bias {
+                        out.push((format!("{name}.bias"), StateValue::F32 { shape: vec![c.cout], data: b.data.clone() }));
+                    }
+                }
+                Module::Bn(b) => {
+                    let c = b.channels();
+                    let f = |d: &Vec<f32>| StateValue::F32 { shape: vec![c], data: d.clone() };
+                    out.push((format!("{name}.weight"), f(&b.gamma.data)));
+                    out.push((format!("{name}.bias"), f(&b.beta.data)));
+                    out.push((format!("{name}.running_mean"), f(&b.running_mean)));
+                    out.push((format!("{name}.running_var"), f(&b.running_var)));
+                    out.push((format!("{name}.num_batches_tracked"), StateValue::I64(b.num_batches_tracked)));
+                }
+            }
+        }
+        out
+    }
+
+    /// Loads a full state dict (every entry must be present with the right shape).
+    pub fn load_state_dict(&mut self, mut sd: HashMap<String, StateValue>) -> Result<(), NetError> {
+        let mut take = |name: String, shape: &[usize]| -> Result<Vec<f32>, NetError> {
+            match sd.remove(&name) {
+                Some(StateValue::F32 { shape: s, data }) if s == shape => Ok(data),
+                Some(StateValue::F32 { shape: s, .. }) => Err(NetError::Weights(format!("{name} has shape {s:?}, expected {shape:?}"))),
+                Some(StateValue::I64(_)) => Err(NetError::Weights(format!("{name} is an integer, expected f32"))),
+                None => Err(NetError::Weights(format!("{name} is missing"))),
+            }
+        };
+        for (name, m) in self.modules_mut() {
+            match m {
+                Module::Conv(c) => {
+                    let w = take(format!("{name}.weight"), &c.torch_shape())?;
+                    c.set_weight_oihw(&w)?;
+                    if let Some(b) = c.bias.as_mut() {
+                        b.data = take(format!("{name}.bias"), &[c.cout])?;
+                    }
+                }
+                Module::Bn(b) => {
+                    let c = [b.channels()];
+                    b.gamma.data = take(format!("{name}.weight"), &c)?;
+                    b.beta.data = take(format!("{name}.bias"), &c)?;
+                    b.running_mean = take(format!("{name}.running_mean"), &c)?;
+                    b.running_var = take(format!("{name}.running_var"), &c)?;
+                }
+            }
+        }
+        // num_batches_tracked is optional (it only matters for momentum=None in torch).
+        for (name, m) in self.modules_mut() {
+            if let Module::Bn(b) = m {
+                if let Some(StateValue::I64(v)) = sd.remove(&format!("{name}.num_batches_tracked")) {
+                    b.num_batches_tracked = v;
+                }
+            }
+        }
+        if let Some(extra) = sd.keys().next() {
+            return Err(NetError::Weights(format!("unexpected entry {extra}")));
+        }
+        Ok(())
+    }
+
+    /// Serialises to safetensors bytes.
+    pub fn to_safetensors(&self) -> Result<Vec<u8>, NetError> {
+        let sd = self.state_dict();
+        let bytes: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = sd
+            .into_iter()
+            .map(|(n, v)| match v {
+                StateValue::F32 { shape, data } => (n, Dtype::F32, shape, f32_bytes(&data)),
+                StateValue::I64(x) => (n, Dtype::I64, vec![], x.to_le_bytes().to_vec()),
+            })
+            .collect();
+        let views = bytes
+            .iter()
+            .map(|(n, d, s, b)| TensorView::new(*d, s.clone(), b).map(|v| (n.clone(), v)))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| NetError::Weights(format!("cannot build tensor view: {e}")))?;
+        let meta = HashMap::from([
+            ("architecture".to_string(), ARCHITECTURE.to_string()),
+            ("resolution".to_string(), self.cfg.resolution.to_string()),
+            ("upsample".to_string(), match self.cfg.upsample {
+                UpsampleMode::Nearest => "nearest".to_string(),
+                UpsampleMode::Bilinear => "bilinear".to_string(),
+            }),
+            ("layout".to_string(), "pytorch-state-dict".to_string()),
+        ]);
+        safetensors::serialize(views, Some(meta)).map_err(|e| NetError::Weights(format!("cannot serialise: {e}")))
+    }
+
+    /// Parses safetensors bytes (config from the metadata). `what` names the source
+    /// in errors.
+    pub fn from_safetensors(bytes: &[u8], what: &str) -> Result<Self, NetError> {
+        let bad = |m: String| NetError::Weights(format!("{what}: {m}"));
+        let (_, meta) = SafeTensors::read_metadata(bytes).map_err(|e| bad(format!("not a safetensors file ({e})")))?;
+        let md = meta.metadata().clone().unwrap_or_default();
+        match md.get("architecture") {
+            Some(a) if a == ARCHITECTURE => {}
+            Some(a) => return Err(bad(format!("architecture is {a:?}, expected {ARCHITECTURE:?}"))),
+            None => return Err(bad("no architecture in the metadata".into())),
+        }
+        let resolution = md
+            .get("resolution")
+            .and_then(|r| r.parse().ok())
+            .ok_or_else(|| bad("missing or invalid resolution in the metadata".into()))?;
+        let upsample = match md.get("upsample").map(String::as_str) {
+            None | Some("nearest") => UpsampleMode::Nearest,
+            Some("bilinear") => UpsampleMode::Bilinear,
+            Some(o) => return Err(bad(format!("unknown upsample mode {o:?}"))),
+        };
+        let mut net = DenseBodyNet::new(NetConfig { resolution, upsample }, 0).map_err(|e| bad(e.to_string()))?;
+        let st = SafeTensors::deserialize(bytes).map_err(|e| bad(format!("not a safetensors file ({e})")))?;
+        let mut sd = HashMap::new();
+        for (name, v) in st.tensors() {
+            let val = match v.dtype() {
+                Dtype::F32 => StateValue::F32 {
+                    shape: v.shape().to_vec(),
+                    data: v.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect(),
+                },
+                // Shipped weights may be stored as f16 (half the size); widened here.
+                Dtype::F16 => StateValue::F32 {
+                    shape: v.shape().to_vec(),
+                    data: v.data().chunks_exact(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect(),
+                },
+                Dtype::I64 if v.data().len() == 8 => {
+                    let d = v.data();
+                    StateValue::I64(i64::from_le_bytes([d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]]))
+                }
+                d => return Err(bad(format!("{name} has unsupported dtype {d:?}"))),
+            };
+            sd.insert(name, val);
+        }
+        net.load_state_dict(sd).map_err(|e| bad(e.to_string()))?;
+        Ok(net)
+    }
+
+    /// Writes a checkpoint (temp file + rename).
+    pub fn save(&self, path: &Path) -> Result<(), NetError> {
+        let bytes = self.to_safetensors()?;
+        let io = |e: std::io::Error| NetError::Io(format!("{}: {e}", path.display()));
+        let tmp = path.with_extension("safetensors.tmp");
+        std::fs::write(&tmp, &bytes).map_err(io)?;
+        std::fs::rename(&tmp, path).map_err(io)
+    }
+
+    /// Reads a checkpoint written by [`Self::save`] (or exported from PyTorch with
+    /// the same metadata).
+    pub fn load(path: &Path) -> Result<Self, NetError> {
+        let bytes = std::fs::read(path).map_err(|e| NetError::Io(format!("{}: {e}", path.display())))?;
+        Self::from_safetensors(&bytes, &path.display().to_string())
+    }
+}
