@@ -47,14 +47,32 @@ impl CropFrame {
     /// Validates and builds a crop frame.
     pub fn new(intrinsics: Intrinsics, crop: CropBox, root_depth: f32) -> Result<Self> {
         let i = intrinsics;
-        if !(i.fx > 0.0 && i.fy > 0.0 && i.fx.is_finite() && i.fy.is_finite() && i.cx.is_finite() && i.cy.is_finite()) {
-            return Err(UvMapError::Param(format!("intrinsics {i:?}: focal lengths must be positive and finite")));
+        if !(i.fx > 0.0
+            && i.fy > 0.0
+            && i.fx.is_finite()
+            && i.fy.is_finite()
+            && i.cx.is_finite()
+            && i.cy.is_finite())
+        {
+            return Err(UvMapError::Param(format!(
+                "intrinsics {i:?}: focal lengths must be positive and finite"
+            )));
         }
-        if !(crop.width > 0.0 && crop.height > 0.0 && crop.x.is_finite() && crop.y.is_finite() && crop.width.is_finite() && crop.height.is_finite()) {
-            return Err(UvMapError::Param(format!("crop box {crop:?}: size must be positive and finite")));
+        if !(crop.width > 0.0
+            && crop.height > 0.0
+            && crop.x.is_finite()
+            && crop.y.is_finite()
+            && crop.width.is_finite()
+            && crop.height.is_finite())
+        {
+            return Err(UvMapError::Param(format!(
+                "crop box {crop:?}: size must be positive and finite"
+            )));
         }
         if !(root_depth > 0.0 && root_depth.is_finite()) {
-            return Err(UvMapError::Param(format!("root depth {root_depth} m: must be positive (in front of the camera)")));
+            return Err(UvMapError::Param(format!(
+                "root depth {root_depth} m: must be positive (in front of the camera)"
+            )));
         }
         Ok(CropFrame {
             intrinsics,
@@ -75,7 +93,10 @@ impl CropFrame {
 
     /// Crop centre in image pixels.
     pub fn centre(&self) -> [f32; 2] {
-        [self.crop.x + self.crop.width * 0.5, self.crop.y + self.crop.height * 0.5]
+        [
+            self.crop.x + self.crop.width * 0.5,
+            self.crop.y + self.crop.height * 0.5,
+        ]
     }
 
     /// Metres per normalised map unit at the root depth (the z scale).
@@ -103,7 +124,11 @@ impl CropFrame {
         let i = &self.intrinsics;
         let px = [i.fx * p[0] / p[2] + i.cx, i.fy * p[1] / p[2] + i.cy];
         let n = self.image_to_crop(px);
-        [n[0], n[1], (p[2] - self.root_depth) / self.metres_per_unit()]
+        [
+            n[0],
+            n[1],
+            (p[2] - self.root_depth) / self.metres_per_unit(),
+        ]
     }
 
     /// Map value -> camera-frame point (metres); exact inverse of [`CropFrame::to_map`].
@@ -116,8 +141,14 @@ impl CropFrame {
 
     /// Converts camera-frame points to map values; fails on a point behind the camera.
     pub fn points_to_map(&self, points: &[[f32; 3]]) -> Result<Vec<[f32; 3]>> {
-        if let Some(k) = points.iter().position(|p| !(p[2] > 0.0) || !p.iter().all(|x| x.is_finite())) {
-            return Err(UvMapError::Param(format!("point {k} ({:?}) is not in front of the camera", points[k])));
+        if let Some(k) = points
+            .iter()
+            .position(|p| p[2] <= 0.0 || !p.iter().all(|x| x.is_finite()))
+        {
+            return Err(UvMapError::Param(format!(
+                "point {k} ({:?}) is not in front of the camera",
+                points[k]
+            )));
         }
         Ok(points.iter().map(|&p| self.to_map(p)).collect())
     }
@@ -151,7 +182,12 @@ mod tests {
     #[test]
     fn round_trip() {
         let f = frame();
-        for p in [[0.1f32, -0.4, 3.0], [-0.5, 0.9, 3.6], [0.0, 0.0, 3.2], [0.3, 0.2, 2.5]] {
+        for p in [
+            [0.1f32, -0.4, 3.0],
+            [-0.5, 0.9, 3.6],
+            [0.0, 0.0, 3.2],
+            [0.3, 0.2, 2.5],
+        ] {
             let back = f.from_map(f.to_map(p));
             for k in 0..3 {
                 assert!((back[k] - p[k]).abs() < 1e-5, "{p:?} -> {back:?}");

@@ -20,7 +20,11 @@ pub enum UvMapError {
     },
     /// A map or per-vertex array has the wrong size.
     #[error("{what}: expected {expected} values, got {got}")]
-    Size { what: String, expected: usize, got: usize },
+    Size {
+        what: String,
+        expected: usize,
+        got: usize,
+    },
     /// A bad parameter (resolution, crop box, option).
     #[error("invalid parameter: {0}")]
     Param(String),

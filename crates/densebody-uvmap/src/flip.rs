@@ -33,8 +33,18 @@ impl FlipTable {
     /// Builds the flip correspondence. `mirror[v]` is the mirror vertex of v;
     /// `vertex_taps` are the table's re-sampling taps (fallback for faces
     /// without a mirror face).
-    pub fn build(table: &RasterTable, layout: &UvLayout, faces: &[[u32; 3]], mirror: &[u32], vertex_taps: &Taps) -> Self {
-        let index: HashMap<[u32; 3], u32> = faces.iter().enumerate().map(|(f, &t)| (sorted(t), f as u32)).collect();
+    pub fn build(
+        table: &RasterTable,
+        layout: &UvLayout,
+        faces: &[[u32; 3]],
+        mirror: &[u32],
+        vertex_taps: &Taps,
+    ) -> Self {
+        let index: HashMap<[u32; 3], u32> = faces
+            .iter()
+            .enumerate()
+            .map(|(f, &t)| (sorted(t), f as u32))
+            .collect();
         let mut taps = Taps::default();
         taps.offsets.push(0);
         let mut mirrored_faces = 0;
@@ -67,7 +77,11 @@ impl FlipTable {
             }
             let item = item.unwrap_or_else(|| {
                 let acc: Vec<(u32, f32)> = (0..3)
-                    .flat_map(|k| vertex_taps.item(mtri[k] as usize).map(move |(t, w)| (t, w * b[k])))
+                    .flat_map(|k| {
+                        vertex_taps
+                            .item(mtri[k] as usize)
+                            .map(move |(t, w)| (t, w * b[k]))
+                    })
                     .collect();
                 merge(acc)
             });
@@ -75,7 +89,10 @@ impl FlipTable {
             taps.weight.extend(item.iter().map(|t| t.1));
             taps.offsets.push(taps.texel.len() as u32);
         }
-        FlipTable { taps, mirrored_faces }
+        FlipTable {
+            taps,
+            mirrored_faces,
+        }
     }
 
     /// Flips an HWC R x R x 3 map: texels of the mirror surface point, x negated.

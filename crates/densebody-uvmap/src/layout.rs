@@ -3,11 +3,12 @@
 //!
 //! The repack keeps the topology (same faces, islands) and each island's shape
 //! (uniform scale, optional 90 degree turn); it rescales every island so that
-//! its UV area is proportional to `weight * surface area`, then shelf-packs the
-//! island bounding boxes into the unit square with a gap, at the largest global
-//! scale that fits (bisection).
+//! its UV area is proportional to `weight * surface area`, then packs the island
+//! footprints greedily into the unit square with a gap (crate::pack), at the
+//! largest global scale that fits (bisection).
 
 use crate::error::{Result, UvMapError};
+use crate::pack::{pack_at, temp_px, PackIsland};
 use densebody_body::{BodyModel, UvLayout};
 use std::collections::HashMap;
 
@@ -23,7 +24,10 @@ pub enum Layout {
 /// The layout densebody's maps use (chosen by `densebody uvmap error`; docs/uvmap.md).
 pub const DEFAULT_LAYOUT: Layout = Layout::Native;
 
-/// Island weights of the repack: relative texel density per surface area.
+/// Island weights of the repack: relative UV area per surface area. The
+/// default (all 1: uniform texel density) measured best of those tried
+/// (docs/uvmap.md); the largest island keeps its scale and the others then
+/// grow into the space left, so the weights only rank the smaller islands.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RepackWeights {
     /// Torso, arms, legs (and any unclassified island).
@@ -40,9 +44,9 @@ impl Default for RepackWeights {
     fn default() -> Self {
         RepackWeights {
             body: 1.0,
-            head: 0.35,
-            hand: 0.35,
-            foot: 0.6,
+            head: 1.0,
+            hand: 1.0,
+            foot: 1.0,
         }
     }
 }
@@ -53,10 +57,15 @@ pub const REPACK_GAP_PX: f32 = 5.0;
 
 /// Returns the layout for `model`.
 pub fn layout_for(model: &BodyModel, layout: Layout) -> Result<UvLayout> {
-    let native = model.uv.as_ref().ok_or_else(|| UvMapError::NoUvLayout(model.name.clone()))?;
+    let native = model
+        .uv
+        .as_ref()
+        .ok_or_else(|| UvMapError::NoUvLayout(model.name.clone()))?;
     match layout {
         Layout::Native => Ok(native.clone()),
-        Layout::Repacked { resolution } => repack(model, native, resolution, RepackWeights::default()),
+        Layout::Repacked { resolution } => {
+            repack(model, native, resolution, RepackWeights::default())
+        }
     }
 }
 
@@ -68,8 +77,14 @@ fn island_weight(model: &BodyModel, verts: &[u32], w: &RepackWeights) -> f32 {
             *counts.entry(p).or_default() += 1;
         }
     }
-    let label = counts.into_iter().max_by_key(|&(l, c)| (c, std::cmp::Reverse(l))).map(|x| x.0);
-    let name = label.and_then(|l| model.part_names.get(l as usize)).map(|s| s.to_lowercase()).unwrap_or_default();
+    let label = counts
+        .into_iter()
+        .max_by_key(|&(l, c)| (c, std::cmp::Reverse(l)))
+        .map(|x| x.0);
+    let name = label
+        .and_then(|l| model.part_names.get(l as usize))
+        .map(|s| s.to_lowercase())
+        .unwrap_or_default();
     if name.contains("head") || name.contains("cavity") {
         w.head
     } else if name.contains("hand") {
@@ -81,43 +96,18 @@ fn island_weight(model: &BodyModel, verts: &[u32], w: &RepackWeights) -> f32 {
     }
 }
 
-struct Island {
-    /// (old uv index) of the corners in this island, deduplicated.
-    uvs: Vec<u32>,
-    min: [f32; 2],
-    size: [f32; 2],
-    /// Relative scale k_i (before the global scale).
-    k: f32,
-    /// Turned by 90 degrees (packed landscape).
-    turned: bool,
-}
-
-/// Shelf-packs rectangles (w, h) into width 1; returns origins or None if the
-/// height exceeds 1. Input order is the packing order.
-fn shelf_pack(rects: &[[f32; 2]], gap: f32) -> Option<Vec<[f32; 2]>> {
-    let mut out = Vec::with_capacity(rects.len());
-    let (mut x, mut y, mut shelf_h) = (gap, gap, 0.0f32);
-    for r in rects {
-        if r[0] + 2.0 * gap > 1.0 {
-            return None;
-        }
-        if x + r[0] + gap > 1.0 {
-            y += shelf_h + gap;
-            x = gap;
-            shelf_h = 0.0;
-        }
-        out.push([x, y]);
-        x += r[0] + gap;
-        shelf_h = shelf_h.max(r[1]);
-    }
-    (y + shelf_h + gap <= 1.0).then_some(out)
-}
-
 /// Body-weighted repack of `native` for maps of `resolution` (see module docs).
-pub fn repack(model: &BodyModel, native: &UvLayout, resolution: usize, weights: RepackWeights) -> Result<UvLayout> {
+pub fn repack(
+    model: &BodyModel,
+    native: &UvLayout,
+    resolution: usize,
+    weights: RepackWeights,
+) -> Result<UvLayout> {
     crate::raster::check_layout(native, &model.faces, model.num_vertices(), &model.name)?;
     if resolution < 16 {
-        return Err(UvMapError::Param(format!("repack resolution {resolution} < 16")));
+        return Err(UvMapError::Param(format!(
+            "repack resolution {resolution} < 16"
+        )));
     }
     let ni = native.num_islands;
     let mut uv_sets: Vec<Vec<u32>> = vec![Vec::new(); ni];
@@ -131,12 +121,20 @@ pub fn repack(model: &BodyModel, native: &UvLayout, resolution: usize, weights: 
         let p = tri.map(|v| model.template[v as usize]);
         let e1 = [0, 1, 2].map(|k| (p[1][k] - p[0][k]) as f64);
         let e2 = [0, 1, 2].map(|k| (p[2][k] - p[0][k]) as f64);
-        let c = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+        let c = [
+            e1[1] * e2[2] - e1[2] * e2[1],
+            e1[2] * e2[0] - e1[0] * e2[2],
+            e1[0] * e2[1] - e1[1] * e2[0],
+        ];
         area3[i] += 0.5 * (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
         let t = native.face_uvs[f].map(|c| native.coords[c as usize]);
-        area_uv[i] += 0.5 * (((t[1][0] - t[0][0]) * (t[2][1] - t[0][1]) - (t[2][0] - t[0][0]) * (t[1][1] - t[0][1])) as f64).abs();
+        area_uv[i] += 0.5
+            * (((t[1][0] - t[0][0]) * (t[2][1] - t[0][1])
+                - (t[2][0] - t[0][0]) * (t[1][1] - t[0][1])) as f64)
+                .abs();
     }
-    let mut islands: Vec<Island> = Vec::new();
+    let mut islands: Vec<PackIsland> = Vec::new();
+    let mut local_index: HashMap<(u32, u16), u32> = HashMap::new();
     for i in 0..ni {
         let mut uvs = std::mem::take(&mut uv_sets[i]);
         uvs.sort_unstable();
@@ -150,54 +148,110 @@ pub fn repack(model: &BodyModel, native: &UvLayout, resolution: usize, weights: 
             }
         }
         let w = island_weight(model, &vert_sets[i], &weights) as f64;
-        let k = if uvs.is_empty() || area_uv[i] <= 0.0 { 1.0 } else { (w * area3[i] / area_uv[i]).sqrt() as f32 };
-        let size = if uvs.is_empty() { [0.0, 0.0] } else { [max[0] - min[0], max[1] - min[1]] };
-        islands.push(Island {
-            uvs,
-            min,
+        let k = if uvs.is_empty() || area_uv[i] <= 0.0 {
+            1.0
+        } else {
+            (w * area3[i] / area_uv[i]).sqrt() as f32
+        };
+        let local: Vec<(u32, [f32; 2])> = uvs
+            .iter()
+            .enumerate()
+            .map(|(j, &c)| {
+                local_index.insert((c, i as u16), j as u32);
+                let p = native.coords[c as usize];
+                (c, [(p[0] - min[0]) * k, (p[1] - min[1]) * k])
+            })
+            .collect();
+        let size = if uvs.is_empty() {
+            [0.0, 0.0]
+        } else {
+            [(max[0] - min[0]) * k, (max[1] - min[1]) * k]
+        };
+        islands.push(PackIsland {
+            local,
+            tris: Vec::new(),
             size,
-            k,
-            turned: size[1] > size[0],
         });
     }
-    // Largest (scaled) height first: the classic shelf order.
-    let mut order: Vec<usize> = (0..ni).filter(|&i| !islands[i].uvs.is_empty()).collect();
-    let dims = |isl: &Island| if isl.turned { [isl.size[1] * isl.k, isl.size[0] * isl.k] } else { [isl.size[0] * isl.k, isl.size[1] * isl.k] };
-    order.sort_by(|&a, &b| dims(&islands[b])[1].total_cmp(&dims(&islands[a])[1]).then(a.cmp(&b)));
-    let gap = REPACK_GAP_PX / resolution as f32;
-    let rects_at = |g: f32| order.iter().map(|&i| dims(&islands[i]).map(|d| d * g)).collect::<Vec<_>>();
-    let (mut lo, mut hi) = (0.0f32, 1.0f32);
-    while shelf_pack(&rects_at(hi), gap).is_some() {
-        hi *= 2.0;
-        if hi > 1e6 {
-            return Err(UvMapError::Param("repack: islands have no extent".into()));
+    for (t, &i) in native.face_uvs.iter().zip(&native.face_island) {
+        islands[i as usize]
+            .tris
+            .push(t.map(|c| local_index[&(c, i)]));
+    }
+    // Largest (scaled) area first.
+    let mut order: Vec<usize> = (0..ni).filter(|&i| !islands[i].local.is_empty()).collect();
+    let area = |i: usize| islands[i].size[0] * islands[i].size[1];
+    order.sort_by(|&a, &b| area(b).total_cmp(&area(a)).then(a.cmp(&b)));
+    let ordered: Vec<&PackIsland> = order.iter().map(|&i| &islands[i]).collect();
+    let r = resolution as f32;
+    let biggest = ordered
+        .iter()
+        .map(|isl| isl.size[0].max(isl.size[1]))
+        .fold(0.0f32, f32::max);
+    if biggest <= 0.0 {
+        return Err(UvMapError::Param(format!(
+            "repack of '{}': islands have no extent",
+            native.id
+        )));
+    }
+    // Bisection on the global scale: the largest that still packs. Then the
+    // largest island keeps its scale and the others grow into the space left.
+    let n = ordered.len();
+    let uniform = |g: f32| vec![g; n];
+    let (mut lo, mut hi) = (0.0f32, (1.0 - 2.0 * REPACK_GAP_PX / r) / biggest);
+    let mut best =
+        pack_at(&ordered, &uniform(hi), resolution, REPACK_GAP_PX).map(|p| (uniform(hi), p));
+    if best.is_none() {
+        for _ in 0..14 {
+            let mid = 0.5 * (lo + hi);
+            match pack_at(&ordered, &uniform(mid), resolution, REPACK_GAP_PX) {
+                Some(p) => {
+                    lo = mid;
+                    best = Some((uniform(mid), p));
+                }
+                None => hi = mid,
+            }
         }
     }
-    for _ in 0..40 {
+    let (scales, placements) = best.ok_or_else(|| {
+        UvMapError::Param(format!(
+            "repack of '{}': islands do not fit at {resolution}^2",
+            native.id
+        ))
+    })?;
+    let g = scales[0];
+    let grown = |h: f32| {
+        (0..n)
+            .map(|k| if k == 0 { g } else { g * h })
+            .collect::<Vec<f32>>()
+    };
+    let (mut lo, mut hi) = (1.0f32, 4.0f32);
+    let mut best = (scales, placements);
+    for _ in 0..10 {
         let mid = 0.5 * (lo + hi);
-        if shelf_pack(&rects_at(mid), gap).is_some() {
-            lo = mid;
-        } else {
-            hi = mid;
+        match pack_at(&ordered, &grown(mid), resolution, REPACK_GAP_PX) {
+            Some(p) => {
+                lo = mid;
+                best = (grown(mid), p);
+            }
+            None => hi = mid,
         }
     }
-    let g = lo;
-    let origins = shelf_pack(&rects_at(g), gap).ok_or_else(|| UvMapError::Param("repack: islands do not fit".into()))?;
+    let (scales, placements) = best;
+    let margin = crate::pack::margin(0.5 * REPACK_GAP_PX);
     // New coords per (old uv index, island): an old index shared by two islands is split.
     let mut coords = Vec::new();
     let mut remap: HashMap<(u32, u16), u32> = HashMap::new();
-    for (slot, &i) in order.iter().enumerate() {
+    for ((&i, pl), &g) in order.iter().zip(&placements).zip(&scales) {
         let isl = &islands[i];
-        let s = isl.k * g;
-        let o = origins[slot];
-        for &c in &isl.uvs {
-            let p = native.coords[c as usize];
-            let (a, b) = ((p[0] - isl.min[0]) * s, (p[1] - isl.min[1]) * s);
-            // A turn by +90 degrees: (a, b) -> (h - b, a) keeps the orientation.
-            let (a, b) = if isl.turned { (isl.size[1] * s - b, a) } else { (a, b) };
-            // Shelves run top-down from v = 1.
+        for &(c, uv) in &isl.local {
+            let p = temp_px(isl, uv, g, pl.turned, resolution, margin);
+            let (x, y) = (p[0] + pl.shift[0], p[1] + pl.shift[1]);
             remap.insert((c, i as u16), coords.len() as u32);
-            coords.push([o[0] + a, 1.0 - o[1] - dims(isl)[1] * g + b]);
+            coords.push([
+                ((x + 0.5) / r).clamp(0.0, 1.0),
+                (1.0 - (y + 0.5) / r).clamp(0.0, 1.0),
+            ]);
         }
     }
     let face_uvs = native

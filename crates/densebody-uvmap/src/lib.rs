@@ -16,6 +16,7 @@ pub mod experiment;
 pub mod flip;
 pub mod layout;
 pub mod masks;
+mod pack;
 pub mod raster;
 pub mod resample;
 pub mod synthetic;
@@ -58,24 +59,46 @@ impl UvMapper {
     }
 
     /// Like [`UvMapper::new`] with a border ring of `dilation` pixels.
-    pub fn with_dilation(model: &BodyModel, layout: &UvLayout, resolution: usize, dilation: f32) -> Result<Self> {
+    pub fn with_dilation(
+        model: &BodyModel,
+        layout: &UvLayout,
+        resolution: usize,
+        dilation: f32,
+    ) -> Result<Self> {
         raster::check_layout(layout, &model.faces, model.num_vertices(), &model.name)?;
-        let raster = RasterTable::build(layout, &model.faces, model.num_vertices(), resolution, dilation)?;
+        let raster = RasterTable::build(
+            layout,
+            &model.faces,
+            model.num_vertices(),
+            resolution,
+            dilation,
+        )?;
         let (taps, stats) = resample::vertex_taps(&raster, layout, &model.faces, &model.template);
         let flip = match &model.mirror {
-            Some(m) if m.len() == model.num_vertices() && m.iter().all(|&v| (v as usize) < m.len()) => {
+            Some(m)
+                if m.len() == model.num_vertices() && m.iter().all(|&v| (v as usize) < m.len()) =>
+            {
                 Some(FlipTable::build(&raster, layout, &model.faces, m, &taps))
             }
             Some(m) => {
                 return Err(UvMapError::LayoutMismatch {
                     layout: layout.id.clone(),
                     model: model.name.clone(),
-                    problem: format!("mirror table has {} entries or an index out of range for {} vertices", m.len(), model.num_vertices()),
+                    problem: format!(
+                        "mirror table has {} entries or an index out of range for {} vertices",
+                        m.len(),
+                        model.num_vertices()
+                    ),
                 })
             }
             None => None,
         };
-        Ok(UvMapper { raster, taps, stats, flip })
+        Ok(UvMapper {
+            raster,
+            taps,
+            stats,
+            flip,
+        })
     }
 
     /// Map resolution R.
@@ -96,7 +119,11 @@ impl UvMapper {
     fn check_map(&self, map: &[f32]) -> Result<()> {
         if map.len() != self.map_len() {
             return Err(UvMapError::Size {
-                what: format!("position map for layout '{}' at {}^2", self.layout_id(), self.resolution()),
+                what: format!(
+                    "position map for layout '{}' at {}^2",
+                    self.layout_id(),
+                    self.resolution()
+                ),
                 expected: self.map_len(),
                 got: map.len(),
             });
@@ -124,7 +151,10 @@ impl UvMapper {
     /// Left/right flip of a map: the map of the mirrored body (x negated).
     pub fn flip_map(&self, map: &[f32]) -> Result<Vec<f32>> {
         self.check_map(map)?;
-        let f = self.flip.as_ref().ok_or_else(|| UvMapError::NoMirror(self.layout_id().to_string()))?;
+        let f = self
+            .flip
+            .as_ref()
+            .ok_or_else(|| UvMapError::NoMirror(self.layout_id().to_string()))?;
         Ok(f.apply(&self.raster, map))
     }
 

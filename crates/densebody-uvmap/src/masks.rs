@@ -67,7 +67,16 @@ enum Group {
 fn classify(name: &str) -> Option<Group> {
     let n = name.to_lowercase();
     let has = |ks: &[&str]| ks.iter().any(|k| n.contains(k));
-    if has(&["hand", "wrist", "finger", "thumb", "metacarpal", "palm", "index", "pinky"]) {
+    if has(&[
+        "hand",
+        "wrist",
+        "finger",
+        "thumb",
+        "metacarpal",
+        "palm",
+        "index",
+        "pinky",
+    ]) {
         Some(Group::Hand)
     } else if has(&["foot", "toe", "ankle"]) {
         Some(Group::Foot)
@@ -104,7 +113,10 @@ fn part_id(g: Group, left: bool) -> u8 {
 fn fit_rig(model: &BodyModel) -> Result<usize> {
     let r = model.rig_index("body").unwrap_or(model.fit_rig);
     if r >= model.rigs.len() {
-        return Err(UvMapError::Param(format!("model '{}' has no rig {r}", model.name)));
+        return Err(UvMapError::Param(format!(
+            "model '{}' has no rig {r}",
+            model.name
+        )));
     }
     Ok(r)
 }
@@ -115,12 +127,17 @@ pub fn vertex_parts(model: &BodyModel) -> Result<Vec<u8>> {
     let m = rig.skin.influences;
     let nv = model.num_vertices();
     if rig.skin.joints.len() != nv * m {
-        return Err(UvMapError::Param(format!("rig '{}' has skin weights for {} vertices, model has {nv}", rig.name, rig.skin.joints.len() / m.max(1))));
+        return Err(UvMapError::Param(format!(
+            "rig '{}' has skin weights for {} vertices, model has {nv}",
+            rig.name,
+            rig.skin.joints.len() / m.max(1)
+        )));
     }
     // Group per bone: its own keyword, else the nearest classified ancestor's, else torso.
     let mut bone_group = Vec::with_capacity(rig.joint_names.len());
     for (j, name) in rig.joint_names.iter().enumerate() {
-        let g = classify(name).or_else(|| rig.parents[j].and_then(|p| bone_group.get(p).copied().flatten()));
+        let g = classify(name)
+            .or_else(|| rig.parents[j].and_then(|p| bone_group.get(p).copied().flatten()));
         bone_group.push(g);
     }
     let labels: Vec<Option<Group>> = model
@@ -130,10 +147,15 @@ pub fn vertex_parts(model: &BodyModel) -> Result<Vec<u8>> {
         .collect();
     Ok((0..nv)
         .map(|v| {
-            let label = model.vertex_part.get(v).and_then(|&l| labels.get(l as usize).copied().flatten());
+            let label = model
+                .vertex_part
+                .get(v)
+                .and_then(|&l| labels.get(l as usize).copied().flatten());
             // Weights are sorted descending: slot 0 is the arg-max bone.
             let bone = rig.skin.joints[v * m] as usize;
-            let g = label.or_else(|| bone_group.get(bone).copied().flatten()).unwrap_or(Group::Torso);
+            let g = label
+                .or_else(|| bone_group.get(bone).copied().flatten())
+                .unwrap_or(Group::Torso);
             part_id(g, model.template[v][0] >= 0.0)
         })
         .collect())
@@ -168,7 +190,9 @@ impl LossMasks {
             });
         }
         if !(opts.joint_radius >= 0.0 && opts.joint_boost >= 0.0) {
-            return Err(UvMapError::Param(format!("mask options {opts:?}: radius and boost must be >= 0")));
+            return Err(UvMapError::Param(format!(
+                "mask options {opts:?}: radius and boost must be >= 0"
+            )));
         }
         let vparts = vertex_parts(model)?;
         let joints = &model.rigs[fit_rig(model)?].joint_template;
@@ -177,12 +201,23 @@ impl LossMasks {
         let mut part = vec![NO_PART; n];
         let mut near_joint = vec![false; n];
         let rad2 = opts.joint_radius * opts.joint_radius;
-        for ((&p, vs), b) in table.support.iter().zip(&table.support_verts).zip(&table.support_bary) {
+        for ((&p, vs), b) in table
+            .support
+            .iter()
+            .zip(&table.support_verts)
+            .zip(&table.support_bary)
+        {
             // The pixel's part: the corner with the largest barycentric.
             let k = (0..3).max_by(|&a, &c| b[a].total_cmp(&b[c])).unwrap_or(0);
             part[p as usize] = vparts[vs[k] as usize];
-            let s = [0, 1, 2].map(|a| (0..3).map(|c| b[c] * model.template[vs[c] as usize][a]).sum::<f32>());
-            near_joint[p as usize] = joints.iter().any(|j| (0..3).map(|a| (j[a] - s[a]).powi(2)).sum::<f32>() <= rad2);
+            let s = [0, 1, 2].map(|a| {
+                (0..3)
+                    .map(|c| b[c] * model.template[vs[c] as usize][a])
+                    .sum::<f32>()
+            });
+            near_joint[p as usize] = joints
+                .iter()
+                .any(|j| (0..3).map(|a| (j[a] - s[a]).powi(2)).sum::<f32>() <= rad2);
         }
         let mut part_pixels = vec![0usize; PART_NAMES.len()];
         for &p in &part {
@@ -194,7 +229,12 @@ impl LossMasks {
         let mut sum = 0.0f64;
         for &p in &table.support {
             let p = p as usize;
-            let w = (1.0 / part_pixels[part[p] as usize] as f64) * if near_joint[p] { 1.0 + opts.joint_boost as f64 } else { 1.0 };
+            let w = (1.0 / part_pixels[part[p] as usize] as f64)
+                * if near_joint[p] {
+                    1.0 + opts.joint_boost as f64
+                } else {
+                    1.0
+                };
             weight[p] = w as f32;
             sum += w;
         }
@@ -233,7 +273,10 @@ impl LossMasks {
 
     /// 1 on the support pixels of part `id`, 0 elsewhere (R * R).
     pub fn part_mask(&self, id: u8) -> Vec<f32> {
-        self.part.iter().map(|&p| if p == id { 1.0 } else { 0.0 }).collect()
+        self.part
+            .iter()
+            .map(|&p| if p == id { 1.0 } else { 0.0 })
+            .collect()
     }
 }
 

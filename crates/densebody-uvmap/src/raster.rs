@@ -72,29 +72,64 @@ pub struct RasterTable {
 }
 
 /// Checks that `layout` indexes `faces` / `num_vertices` consistently.
-pub fn check_layout(layout: &UvLayout, faces: &[[u32; 3]], num_vertices: usize, model: &str) -> Result<()> {
+pub fn check_layout(
+    layout: &UvLayout,
+    faces: &[[u32; 3]],
+    num_vertices: usize,
+    model: &str,
+) -> Result<()> {
     let bad = |problem: String| UvMapError::LayoutMismatch {
         layout: layout.id.clone(),
         model: model.to_string(),
         problem,
     };
     if layout.face_uvs.len() != faces.len() {
-        return Err(bad(format!("{} face UV triples for {} faces", layout.face_uvs.len(), faces.len())));
+        return Err(bad(format!(
+            "{} face UV triples for {} faces",
+            layout.face_uvs.len(),
+            faces.len()
+        )));
     }
     if layout.face_island.len() != faces.len() {
-        return Err(bad(format!("{} face islands for {} faces", layout.face_island.len(), faces.len())));
+        return Err(bad(format!(
+            "{} face islands for {} faces",
+            layout.face_island.len(),
+            faces.len()
+        )));
     }
     let nc = layout.coords.len();
-    if let Some((f, _)) = layout.face_uvs.iter().enumerate().find(|(_, t)| t.iter().any(|&c| c as usize >= nc)) {
+    if let Some((f, _)) = layout
+        .face_uvs
+        .iter()
+        .enumerate()
+        .find(|(_, t)| t.iter().any(|&c| c as usize >= nc))
+    {
         return Err(bad(format!("face {f} uses a UV index >= {nc}")));
     }
-    if let Some((f, _)) = faces.iter().enumerate().find(|(_, t)| t.iter().any(|&v| v as usize >= num_vertices)) {
-        return Err(bad(format!("face {f} uses a vertex index >= {num_vertices}")));
+    if let Some((f, _)) = faces
+        .iter()
+        .enumerate()
+        .find(|(_, t)| t.iter().any(|&v| v as usize >= num_vertices))
+    {
+        return Err(bad(format!(
+            "face {f} uses a vertex index >= {num_vertices}"
+        )));
     }
-    if let Some(f) = layout.face_island.iter().position(|&i| i as usize >= layout.num_islands || i == NONE_ISLAND) {
-        return Err(bad(format!("face {f} has island {} of {}", layout.face_island[f], layout.num_islands)));
+    if let Some(f) = layout
+        .face_island
+        .iter()
+        .position(|&i| i as usize >= layout.num_islands || i == NONE_ISLAND)
+    {
+        return Err(bad(format!(
+            "face {f} has island {} of {}",
+            layout.face_island[f], layout.num_islands
+        )));
     }
-    if let Some(c) = layout.coords.iter().position(|c| !c[0].is_finite() || !c[1].is_finite()) {
+    if let Some(c) = layout
+        .coords
+        .iter()
+        .position(|c| !c[0].is_finite() || !c[1].is_finite())
+    {
         return Err(bad(format!("UV coordinate {c} is not finite")));
     }
     Ok(())
@@ -106,7 +141,11 @@ fn seg_dist2(p: [f32; 2], a: [f32; 2], b: [f32; 2]) -> f32 {
     let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
     let (px, py) = (p[0] - a[0], p[1] - a[1]);
     let len2 = dx * dx + dy * dy;
-    let t = if len2 > 0.0 { ((px * dx + py * dy) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    let t = if len2 > 0.0 {
+        ((px * dx + py * dy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let (ex, ey) = (px - t * dx, py - t * dy);
     ex * ex + ey * ey
 }
@@ -138,12 +177,22 @@ fn closest_bary(p: [f32; 2], t: &[[f32; 2]; 3]) -> [f32; 3] {
 impl RasterTable {
     /// Rasterises `layout` (over mesh `faces` with `num_vertices` vertices) at
     /// `resolution` with a border ring of `dilation` pixels (0 = no ring).
-    pub fn build(layout: &UvLayout, faces: &[[u32; 3]], num_vertices: usize, resolution: usize, dilation: f32) -> Result<Self> {
+    pub fn build(
+        layout: &UvLayout,
+        faces: &[[u32; 3]],
+        num_vertices: usize,
+        resolution: usize,
+        dilation: f32,
+    ) -> Result<Self> {
         if !(2..=8192).contains(&resolution) {
-            return Err(UvMapError::Param(format!("resolution {resolution} outside 2..=8192")));
+            return Err(UvMapError::Param(format!(
+                "resolution {resolution} outside 2..=8192"
+            )));
         }
         if !(0.0..=16.0).contains(&dilation) {
-            return Err(UvMapError::Param(format!("dilation {dilation} px outside 0..=16")));
+            return Err(UvMapError::Param(format!(
+                "dilation {dilation} px outside 0..=16"
+            )));
         }
         check_layout(layout, faces, num_vertices, "?")?;
         let n = resolution * resolution;
@@ -158,7 +207,8 @@ impl RasterTable {
                 uv_to_pixel(layout.coords[uvi[1] as usize], resolution),
                 uv_to_pixel(layout.coords[uvi[2] as usize], resolution),
             ];
-            let area2 = (t[1][0] - t[0][0]) * (t[2][1] - t[0][1]) - (t[2][0] - t[0][0]) * (t[1][1] - t[0][1]);
+            let area2 = (t[1][0] - t[0][0]) * (t[2][1] - t[0][1])
+                - (t[2][0] - t[0][0]) * (t[1][1] - t[0][1]);
             // Zero-area UV triangles cover nothing; their neighbours carry the surface.
             if area2.abs() < 1e-12 {
                 continue;
@@ -171,8 +221,14 @@ impl RasterTable {
             if maxx < 0.0 || maxy < 0.0 || minx > rmax || miny > rmax {
                 continue;
             }
-            let (c0, c1) = (minx.ceil().max(0.0) as usize, maxx.floor().min(rmax) as usize);
-            let (r0, r1) = (miny.ceil().max(0.0) as usize, maxy.floor().min(rmax) as usize);
+            let (c0, c1) = (
+                minx.ceil().max(0.0) as usize,
+                maxx.floor().min(rmax) as usize,
+            );
+            let (r0, r1) = (
+                miny.ceil().max(0.0) as usize,
+                maxy.floor().min(rmax) as usize,
+            );
             for r in r0..=r1 {
                 let y = r as f32;
                 for c in c0..=c1 {
@@ -194,7 +250,9 @@ impl RasterTable {
                     if d2max == 0.0 || dist[idx] == 0.0 {
                         continue;
                     }
-                    let d2 = seg_dist2(p, t[0], t[1]).min(seg_dist2(p, t[1], t[2])).min(seg_dist2(p, t[2], t[0]));
+                    let d2 = seg_dist2(p, t[0], t[1])
+                        .min(seg_dist2(p, t[1], t[2]))
+                        .min(seg_dist2(p, t[2], t[0]));
                     if d2 <= d2max && d2 < dist[idx] {
                         dist[idx] = d2;
                         face[idx] = f as u32;
@@ -210,10 +268,21 @@ impl RasterTable {
         let covered: Vec<bool> = dist.iter().map(|&d| d == 0.0).collect();
         let island: Vec<u16> = face
             .iter()
-            .map(|&f| if f == NONE_FACE { NONE_ISLAND } else { layout.face_island[f as usize] })
+            .map(|&f| {
+                if f == NONE_FACE {
+                    NONE_ISLAND
+                } else {
+                    layout.face_island[f as usize]
+                }
+            })
             .collect();
-        let support: Vec<u32> = (0..n as u32).filter(|&p| face[p as usize] != NONE_FACE).collect();
-        let support_verts = support.iter().map(|&p| faces[face[p as usize] as usize]).collect();
+        let support: Vec<u32> = (0..n as u32)
+            .filter(|&p| face[p as usize] != NONE_FACE)
+            .collect();
+        let support_verts = support
+            .iter()
+            .map(|&p| faces[face[p as usize] as usize])
+            .collect();
         let support_bary = support.iter().map(|&p| bary[p as usize]).collect();
         Ok(RasterTable {
             resolution,
@@ -248,12 +317,18 @@ impl RasterTable {
 
     /// Validity mask (1 = covered pixel centre, 0 otherwise), R * R values.
     pub fn valid_mask(&self) -> Vec<f32> {
-        self.covered.iter().map(|&c| if c { 1.0 } else { 0.0 }).collect()
+        self.covered
+            .iter()
+            .map(|&c| if c { 1.0 } else { 0.0 })
+            .collect()
     }
 
     /// Support mask (1 = covered or border ring), R * R values.
     pub fn support_mask(&self) -> Vec<f32> {
-        self.face.iter().map(|&f| if f != NONE_FACE { 1.0 } else { 0.0 }).collect()
+        self.face
+            .iter()
+            .map(|&f| if f != NONE_FACE { 1.0 } else { 0.0 })
+            .collect()
     }
 
     /// Rasterises per-vertex 3-vectors into a position map (row-major R x R x 3,
@@ -281,7 +356,12 @@ impl RasterTable {
                 got: out.len(),
             });
         }
-        for ((&p, vs), b) in self.support.iter().zip(&self.support_verts).zip(&self.support_bary) {
+        for ((&p, vs), b) in self
+            .support
+            .iter()
+            .zip(&self.support_verts)
+            .zip(&self.support_bary)
+        {
             let (a, bb, c) = (
                 vertex_values[vs[0] as usize],
                 vertex_values[vs[1] as usize],

@@ -41,7 +41,10 @@ impl Taps {
     /// The taps of item `i`.
     pub fn item(&self, i: usize) -> impl Iterator<Item = (u32, f32)> + '_ {
         let (a, b) = (self.offsets[i] as usize, self.offsets[i + 1] as usize);
-        self.texel[a..b].iter().copied().zip(self.weight[a..b].iter().copied())
+        self.texel[a..b]
+            .iter()
+            .copied()
+            .zip(self.weight[a..b].iter().copied())
     }
 
     fn push(&mut self, taps: &[(u32, f32)]) {
@@ -101,7 +104,11 @@ pub(crate) fn merge(mut taps: Vec<(u32, f32)>) -> Vec<(u32, f32)> {
 }
 
 /// Bilinear taps at continuous pixel position `px`, restricted to `island`.
-pub(crate) fn bilinear_taps(table: &RasterTable, px: [f32; 2], island: u16) -> Option<Vec<(u32, f32)>> {
+pub(crate) fn bilinear_taps(
+    table: &RasterTable,
+    px: [f32; 2],
+    island: u16,
+) -> Option<Vec<(u32, f32)>> {
     let r = table.resolution as i64;
     let (x0, y0) = (px[0].floor(), px[1].floor());
     let (fx, fy) = (px[0] - x0, px[1] - y0);
@@ -147,7 +154,11 @@ pub(crate) fn nearest_texel(table: &RasterTable, px: [f32; 2], island: u16) -> O
             if y < 0 || y >= r {
                 continue;
             }
-            let step = if y == cy - rad || y == cy + rad { 1 } else { (2 * rad).max(1) };
+            let step = if y == cy - rad || y == cy + rad {
+                1
+            } else {
+                (2 * rad).max(1)
+            };
             let mut x = cx - rad;
             while x <= cx + rad {
                 if x >= 0 && x < r {
@@ -167,19 +178,31 @@ pub(crate) fn nearest_texel(table: &RasterTable, px: [f32; 2], island: u16) -> O
 }
 
 /// Taps for a UV point in `island`: bilinear, else nearest texel of the island.
-pub(crate) fn point_taps(table: &RasterTable, uv: [f32; 2], island: u16) -> (Option<Vec<(u32, f32)>>, bool) {
+pub(crate) fn point_taps(
+    table: &RasterTable,
+    uv: [f32; 2],
+    island: u16,
+) -> (Option<Vec<(u32, f32)>>, bool) {
     let px = uv_to_pixel(uv, table.resolution);
     if let Some(t) = bilinear_taps(table, px, island) {
         return (Some(t), true);
     }
-    (nearest_texel(table, px, island).map(|p| vec![(p, 1.0)]), false)
+    (
+        nearest_texel(table, px, island).map(|p| vec![(p, 1.0)]),
+        false,
+    )
 }
 
 /// Builds the per-vertex re-sampling taps of `table`.
 ///
 /// `faces` are the mesh triangles, `template` the rest vertices (only used to
 /// pick the nearest vertex for disconnected leftovers).
-pub fn vertex_taps(table: &RasterTable, layout: &UvLayout, faces: &[[u32; 3]], template: &[[f32; 3]]) -> (Taps, ResampleStats) {
+pub fn vertex_taps(
+    table: &RasterTable,
+    layout: &UvLayout,
+    faces: &[[u32; 3]],
+    template: &[[f32; 3]],
+) -> (Taps, ResampleStats) {
     let nv = template.len();
     // Unique (uv index, island) corners per vertex.
     let mut corners: Vec<Vec<(u32, u16)>> = vec![Vec::new(); nv];
@@ -222,7 +245,9 @@ pub fn vertex_taps(table: &RasterTable, layout: &UvLayout, faces: &[[u32; 3]], t
             per_vertex.push(None);
         } else {
             let s = 1.0 / n as f32;
-            per_vertex.push(Some(merge(acc.into_iter().map(|(t, w)| (t, w * s)).collect())));
+            per_vertex.push(Some(merge(
+                acc.into_iter().map(|(t, w)| (t, w * s)).collect(),
+            )));
         }
     }
     // Unresolved vertices: average resolved neighbours, layer by layer (BFS order).
@@ -230,12 +255,18 @@ pub fn vertex_taps(table: &RasterTable, layout: &UvLayout, faces: &[[u32; 3]], t
         let pending: Vec<usize> = (0..nv).filter(|&v| per_vertex[v].is_none()).collect();
         let mut filled = Vec::new();
         for &v in &pending {
-            let resolved: Vec<&Vec<(u32, f32)>> = neighbours[v].iter().filter_map(|&o| per_vertex[o as usize].as_ref()).collect();
+            let resolved: Vec<&Vec<(u32, f32)>> = neighbours[v]
+                .iter()
+                .filter_map(|&o| per_vertex[o as usize].as_ref())
+                .collect();
             if resolved.is_empty() {
                 continue;
             }
             let s = 1.0 / resolved.len() as f32;
-            let acc: Vec<(u32, f32)> = resolved.iter().flat_map(|t| t.iter().map(|&(p, w)| (p, w * s))).collect();
+            let acc: Vec<(u32, f32)> = resolved
+                .iter()
+                .flat_map(|t| t.iter().map(|&(p, w)| (p, w * s)))
+                .collect();
             filled.push((v, merge(acc)));
         }
         if filled.is_empty() {
@@ -260,7 +291,10 @@ pub fn vertex_taps(table: &RasterTable, layout: &UvLayout, faces: &[[u32; 3]], t
             da.total_cmp(&db)
         });
         // With no texel anywhere the map is empty: fall back to texel 0 (value 0).
-        per_vertex[v] = Some(near.and_then(|n| per_vertex[n].clone()).unwrap_or_else(|| vec![(0, 1.0)]));
+        per_vertex[v] = Some(
+            near.and_then(|n| per_vertex[n].clone())
+                .unwrap_or_else(|| vec![(0, 1.0)]),
+        );
     }
     let mut taps = Taps::default();
     taps.offsets.push(0);

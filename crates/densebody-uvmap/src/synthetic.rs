@@ -61,7 +61,12 @@ impl Builder {
         let mirror: Vec<u32> = self
             .verts
             .iter()
-            .map(|p| *self.vlook.get(&[q(-p[0]), q(p[1]), q(p[2])]).expect("synthetic mesh is mirror-symmetric"))
+            .map(|p| {
+                *self
+                    .vlook
+                    .get(&[q(-p[0]), q(p[1]), q(p[2])])
+                    .expect("synthetic mesh is mirror-symmetric")
+            })
             .collect();
         let ymid = self.verts.iter().map(|p| p[1]).sum::<f32>() / nv as f32;
         // Three joints: a root and one joint per side, so posing bends the sides.
@@ -71,17 +76,28 @@ impl Builder {
         for p in &self.verts {
             let t = ((p[0].abs() - 0.1) / 0.2).clamp(0.0, 1.0);
             let side = if p[0] >= 0.0 { 1u16 } else { 2 };
-            let (a, b) = if t >= 0.5 { ((side, t), (0, 1.0 - t)) } else { ((0, 1.0 - t), (side, t)) };
+            let (a, b) = if t >= 0.5 {
+                ((side, t), (0, 1.0 - t))
+            } else {
+                ((0, 1.0 - t), (side, t))
+            };
             skin_j.extend([a.0, if b.1 > 0.0 { b.0 } else { 0 }]);
             skin_w.extend([a.1, b.1]);
         }
-        let dirs = |pts: &[[f32; 3]]| pts.iter().flat_map(|p| [p[0] * 0.1, p[1] * 0.1, p[2] * 0.1]).collect::<Vec<f32>>();
+        let dirs = |pts: &[[f32; 3]]| {
+            pts.iter()
+                .flat_map(|p| [p[0] * 0.1, p[1] * 0.1, p[2] * 0.1])
+                .collect::<Vec<f32>>()
+        };
         let rig = Rig {
             name: "body".into(),
             joint_names: vec!["root".into(), "upperarm01.L".into(), "upperarm01.R".into()],
             parents: vec![None, Some(0), Some(0)],
             joint_shape_dirs: dirs(&joints),
-            tail_template: joints.iter().map(|j| [j[0] * 1.5, j[1] + 0.1, j[2]]).collect(),
+            tail_template: joints
+                .iter()
+                .map(|j| [j[0] * 1.5, j[1] + 0.1, j[2]])
+                .collect(),
             tail_shape_dirs: dirs(&joints),
             joint_template: joints,
             skin: SkinWeights {
@@ -139,11 +155,22 @@ pub fn sheet(n: usize) -> BodyModel {
                 let (x0, x1) = (sign * i as f32 / nf * 0.5, sign * (i + 1) as f32 / nf * 0.5);
                 let (y0, y1) = (j as f32 / nf, (j + 1) as f32 / nf);
                 // u grows away from the seam on both halves (mirror-image islands).
-                let u = |x: f32| if island == 0 { 0.05 + 0.8 * x } else { 0.55 + 0.8 * -x };
+                let u = |x: f32| {
+                    if island == 0 {
+                        0.05 + 0.8 * x
+                    } else {
+                        0.55 + 0.8 * -x
+                    }
+                };
                 let v = |y: f32| 0.05 + 0.9 * y;
                 b.quad(
                     [pos(x0, y0), pos(x1, y0), pos(x1, y1), pos(x0, y1)],
-                    [[u(x0), v(y0)], [u(x1), v(y0)], [u(x1), v(y1)], [u(x0), v(y1)]],
+                    [
+                        [u(x0), v(y0)],
+                        [u(x1), v(y0)],
+                        [u(x1), v(y1)],
+                        [u(x0), v(y1)],
+                    ],
                     island,
                 );
             }
@@ -170,8 +197,16 @@ pub fn cube(n: usize) -> BodyModel {
     for (s, (o, du, dv)) in sides.iter().enumerate() {
         let (col, row) = ((s % 3) as f32, (s / 3) as f32);
         let cell = 1.0 / 3.0;
-        let p = |a: f32, c: f32| [0, 1, 2].map(|k| o[k] + 2.0 * h * (a * du[k] + c * dv[k]) + if k == 1 { 1.0 } else { 0.0 });
-        let uv = |a: f32, c: f32| [col * cell + cell * (0.08 + 0.84 * a), 0.5 * row + 0.5 * (0.08 + 0.84 * c)];
+        let p = |a: f32, c: f32| {
+            [0, 1, 2]
+                .map(|k| o[k] + 2.0 * h * (a * du[k] + c * dv[k]) + if k == 1 { 1.0 } else { 0.0 })
+        };
+        let uv = |a: f32, c: f32| {
+            [
+                col * cell + cell * (0.08 + 0.84 * a),
+                0.5 * row + 0.5 * (0.08 + 0.84 * c),
+            ]
+        };
         for j in 0..n {
             for i in 0..n {
                 let (a0, a1) = (i as f32 / nf, (i + 1) as f32 / nf);

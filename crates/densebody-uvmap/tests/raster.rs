@@ -18,7 +18,10 @@ fn layout(coords: Vec<[f32; 2]>, face_uvs: Vec<[u32; 3]>) -> UvLayout {
 
 /// The square [0, 0.5]^2 as two triangles.
 fn square() -> (UvLayout, Vec<[u32; 3]>) {
-    let l = layout(vec![[0.0, 0.0], [0.5, 0.0], [0.5, 0.5], [0.0, 0.5]], vec![[0, 1, 2], [0, 2, 3]]);
+    let l = layout(
+        vec![[0.0, 0.0], [0.5, 0.0], [0.5, 0.5], [0.0, 0.5]],
+        vec![[0, 1, 2], [0, 2, 3]],
+    );
     (l, vec![[0, 1, 2], [0, 2, 3]])
 }
 
@@ -42,9 +45,9 @@ fn square_covers_its_quarter_and_ring() {
         let uv = pixel_to_uv([c as f32, r as f32], 4);
         let tri = l.face_uvs[t.face[p as usize] as usize];
         let b = t.bary[p as usize];
-        for k in 0..2 {
+        for (k, want) in uv.iter().enumerate() {
             let s: f32 = (0..3).map(|j| b[j] * l.coords[tri[j] as usize][k]).sum();
-            assert!((s - uv[k]).abs() < 1e-6, "pixel {p}: {s} vs {}", uv[k]);
+            assert!((s - want).abs() < 1e-6, "pixel {p}: {s} vs {want}");
         }
     }
 }
@@ -61,7 +64,9 @@ fn pixel_uv_conversions_invert() {
 
 /// Brute-force reference: is the pixel centre inside (f64), and how far from an edge?
 fn inside_ref(uv: [[f64; 2]; 3], p: [f64; 2]) -> (bool, f64) {
-    let cross = |a: [f64; 2], b: [f64; 2], c: [f64; 2]| (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+    let cross = |a: [f64; 2], b: [f64; 2], c: [f64; 2]| {
+        (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+    };
     let area = cross(uv[0], uv[1], uv[2]);
     let mut inside = true;
     let mut edge = f64::INFINITY;
@@ -93,7 +98,11 @@ fn random_triangles_match_brute_force() {
                 if edge < 1e-3 {
                     continue; // on an edge: either answer is right
                 }
-                assert_eq!(t.covered[y * r + x], inside, "triangle {tri:?}, pixel ({x}, {y})");
+                assert_eq!(
+                    t.covered[y * r + x],
+                    inside,
+                    "triangle {tri:?}, pixel ({x}, {y})"
+                );
             }
         }
     }
@@ -109,7 +118,9 @@ fn shared_edges_leave_no_holes_or_overlaps() {
         let a = k as f32 / n as f32 * std::f32::consts::TAU;
         coords.push([0.5 + 0.4 * a.cos(), 0.5 + 0.4 * a.sin()]);
     }
-    let faces: Vec<[u32; 3]> = (0..n as u32).map(|k| [0, 1 + k, 1 + (k + 1) % n as u32]).collect();
+    let faces: Vec<[u32; 3]> = (0..n as u32)
+        .map(|k| [0, 1 + k, 1 + (k + 1) % n as u32])
+        .collect();
     let l = layout(coords.clone(), faces.clone());
     let t = RasterTable::build(&l, &faces, 13, 64, 0.0).unwrap();
     let mut expected = 0;
@@ -137,7 +148,11 @@ fn render_is_barycentric_interpolation() {
     let (l, f) = square();
     let t = RasterTable::build(&l, &f, 4, 16, 2.0).unwrap();
     // Values linear in uv are reproduced exactly, ring pixels included.
-    let vals: Vec<[f32; 3]> = l.coords.iter().map(|c| [2.0 * c[0] - c[1], 3.0 * c[1] + 1.0, c[0] + c[1]]).collect();
+    let vals: Vec<[f32; 3]> = l
+        .coords
+        .iter()
+        .map(|c| [2.0 * c[0] - c[1], 3.0 * c[1] + 1.0, c[0] + c[1]])
+        .collect();
     let map = t.render(&vals).unwrap();
     for p in 0..256 {
         let o = &map[p * 3..p * 3 + 3];
@@ -156,10 +171,19 @@ fn render_is_barycentric_interpolation() {
 #[test]
 fn bad_inputs_are_rejected() {
     let (l, f) = square();
-    assert!(matches!(RasterTable::build(&l, &f, 4, 1, 0.0), Err(UvMapError::Param(_))));
-    assert!(matches!(RasterTable::build(&l, &f, 4, 16, -1.0), Err(UvMapError::Param(_))));
+    assert!(matches!(
+        RasterTable::build(&l, &f, 4, 1, 0.0),
+        Err(UvMapError::Param(_))
+    ));
+    assert!(matches!(
+        RasterTable::build(&l, &f, 4, 16, -1.0),
+        Err(UvMapError::Param(_))
+    ));
     // A face indexing a vertex that does not exist.
-    assert!(matches!(RasterTable::build(&l, &f, 3, 16, 0.0), Err(UvMapError::LayoutMismatch { .. })));
+    assert!(matches!(
+        RasterTable::build(&l, &f, 3, 16, 0.0),
+        Err(UvMapError::LayoutMismatch { .. })
+    ));
     // Face and UV-triple counts disagree.
     assert!(RasterTable::build(&l, &f[..1], 4, 16, 0.0).is_err());
     let mut bad = l.clone();
@@ -169,7 +193,10 @@ fn bad_inputs_are_rejected() {
     bad.face_island[0] = 5;
     assert!(RasterTable::build(&bad, &f, 4, 16, 0.0).is_err());
     let t = RasterTable::build(&l, &f, 4, 16, 0.0).unwrap();
-    assert!(matches!(t.render(&[[0.0; 3]; 3]), Err(UvMapError::Size { .. })));
+    assert!(matches!(
+        t.render(&[[0.0; 3]; 3]),
+        Err(UvMapError::Size { .. })
+    ));
     let mut out = vec![0.0; 10];
     assert!(t.render_into(&[[0.0; 3]; 4], &mut out).is_err());
 }
