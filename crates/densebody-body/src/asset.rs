@@ -51,10 +51,16 @@ struct Smpl24Meta {
 /// Reads a file whole, refusing files over [`MAX_FILE_BYTES`].
 pub fn read_limited(path: &Path) -> Result<Vec<u8>, BodyError> {
     let origin = path.display().to_string();
-    let io = |source| BodyError::Io { path: origin.clone(), source };
+    let io = |source| BodyError::Io {
+        path: origin.clone(),
+        source,
+    };
     let len = std::fs::metadata(path).map_err(io)?.len();
     if len > MAX_FILE_BYTES {
-        return Err(BodyError::invalid(&origin, format!("file is {len} bytes, over the {MAX_FILE_BYTES}-byte limit")));
+        return Err(BodyError::invalid(
+            &origin,
+            format!("file is {len} bytes, over the {MAX_FILE_BYTES}-byte limit"),
+        ));
     }
     std::fs::read(path).map_err(io)
 }
@@ -64,8 +70,13 @@ pub fn read_limited(path: &Path) -> Result<Vec<u8>, BodyError> {
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), BodyError> {
     use std::io::Write;
     let origin = path.display().to_string();
-    let io = |source| BodyError::Io { path: origin.clone(), source };
-    let name = path.file_name().ok_or_else(|| BodyError::invalid(&origin, "not a file path"))?;
+    let io = |source| BodyError::Io {
+        path: origin.clone(),
+        source,
+    };
+    let name = path
+        .file_name()
+        .ok_or_else(|| BodyError::invalid(&origin, "not a file path"))?;
     let mut tmp_name = std::ffi::OsString::from(".");
     tmp_name.push(name);
     tmp_name.push(format!(".tmp{}", std::process::id()));
@@ -86,10 +97,15 @@ impl BodyModel {
     /// Loads a body model, choosing the loader by extension: `.safetensors` (densebody
     /// asset), `.npz` / `.pkl` (SMPL family, no UVs; see [`crate::smpl::load_smpl`]).
     pub fn load(path: &Path) -> Result<BodyModel, BodyError> {
-        let ext = path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase());
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(|e| e.to_ascii_lowercase());
         match ext.as_deref() {
             Some("safetensors") => load_file(path),
-            Some("npz") | Some("pkl") => crate::smpl::load_smpl(path, &crate::smpl::SmplOptions::default()),
+            Some("npz") | Some("pkl") => {
+                crate::smpl::load_smpl(path, &crate::smpl::SmplOptions::default())
+            }
             _ => Err(BodyError::invalid(
                 path.display().to_string(),
                 "unknown body-model file type (expected .safetensors, .npz or .pkl)",
@@ -126,27 +142,42 @@ impl<'a> Reader<'a> {
             .tensor(name)
             .map_err(|_| BodyError::invalid(self.origin, format!("tensor '{name}' is missing")))?;
         if t.dtype() != dtype {
-            return Err(BodyError::invalid(self.origin, format!("tensor '{name}' is {:?}, expected {dtype:?}", t.dtype())));
+            return Err(BodyError::invalid(
+                self.origin,
+                format!("tensor '{name}' is {:?}, expected {dtype:?}", t.dtype()),
+            ));
         }
         if t.shape() != shape {
-            return Err(BodyError::invalid(self.origin, format!("tensor '{name}' has shape {:?}, expected {shape:?}", t.shape())));
+            return Err(BodyError::invalid(
+                self.origin,
+                format!(
+                    "tensor '{name}' has shape {:?}, expected {shape:?}",
+                    t.shape()
+                ),
+            ));
         }
         Ok(t.data())
     }
 
     fn f32(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>, BodyError> {
         let d = self.raw(name, Dtype::F32, shape)?;
-        Ok(d.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+        Ok(d.chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect())
     }
 
     fn u32(&self, name: &str, shape: &[usize]) -> Result<Vec<u32>, BodyError> {
         let d = self.raw(name, Dtype::U32, shape)?;
-        Ok(d.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+        Ok(d.chunks_exact(4)
+            .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect())
     }
 
     fn u16(&self, name: &str, shape: &[usize]) -> Result<Vec<u16>, BodyError> {
         let d = self.raw(name, Dtype::U16, shape)?;
-        Ok(d.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])).collect())
+        Ok(d.chunks_exact(2)
+            .map(|c| u16::from_le_bytes([c[0], c[1]]))
+            .collect())
     }
 
     fn u8(&self, name: &str, shape: &[usize]) -> Result<Vec<u8>, BodyError> {
@@ -159,10 +190,15 @@ impl<'a> Reader<'a> {
             .st
             .tensor(name)
             .map_err(|_| BodyError::invalid(self.origin, format!("tensor '{name}' is missing")))?;
-        t.shape()
-            .get(axis)
-            .copied()
-            .ok_or_else(|| BodyError::invalid(self.origin, format!("tensor '{name}' has rank {}, expected > {axis}", t.shape().len())))
+        t.shape().get(axis).copied().ok_or_else(|| {
+            BodyError::invalid(
+                self.origin,
+                format!(
+                    "tensor '{name}' has rank {}, expected > {axis}",
+                    t.shape().len()
+                ),
+            )
+        })
     }
 }
 
@@ -173,24 +209,44 @@ fn triples<T: Copy + Default>(v: Vec<T>) -> Vec<[T; 3]> {
 /// Parses a body-model asset from bytes; `origin` names the source in errors.
 pub fn load_bytes(bytes: &[u8], origin: &str) -> Result<BodyModel, BodyError> {
     if bytes.len() as u64 > MAX_FILE_BYTES {
-        return Err(BodyError::invalid(origin, format!("asset is {} bytes, over the {MAX_FILE_BYTES}-byte limit", bytes.len())));
+        return Err(BodyError::invalid(
+            origin,
+            format!(
+                "asset is {} bytes, over the {MAX_FILE_BYTES}-byte limit",
+                bytes.len()
+            ),
+        ));
     }
     if bytes.is_empty() {
         return Err(BodyError::invalid(origin, "asset is empty (0 bytes)"));
     }
-    let st = SafeTensors::deserialize(bytes).map_err(|e| BodyError::invalid(origin, format!("not a valid safetensors file: {e}")))?;
-    let (_, md) = SafeTensors::read_metadata(bytes).map_err(|e| BodyError::invalid(origin, format!("bad safetensors header: {e}")))?;
+    let st = SafeTensors::deserialize(bytes)
+        .map_err(|e| BodyError::invalid(origin, format!("not a valid safetensors file: {e}")))?;
+    let (_, md) = SafeTensors::read_metadata(bytes)
+        .map_err(|e| BodyError::invalid(origin, format!("bad safetensors header: {e}")))?;
     let json = md
         .metadata()
         .as_ref()
         .and_then(|m| m.get("densebody"))
-        .ok_or_else(|| BodyError::invalid(origin, "safetensors metadata has no 'densebody' entry"))?;
-    let meta: Meta = serde_json::from_str(json).map_err(|e| BodyError::invalid(origin, format!("bad 'densebody' metadata JSON: {e}")))?;
+        .ok_or_else(|| {
+            BodyError::invalid(origin, "safetensors metadata has no 'densebody' entry")
+        })?;
+    let meta: Meta = serde_json::from_str(json)
+        .map_err(|e| BodyError::invalid(origin, format!("bad 'densebody' metadata JSON: {e}")))?;
     if meta.format != FORMAT {
-        return Err(BodyError::invalid(origin, format!("format is '{}', expected '{FORMAT}'", meta.format)));
+        return Err(BodyError::invalid(
+            origin,
+            format!("format is '{}', expected '{FORMAT}'", meta.format),
+        ));
     }
     if !meta.frame.starts_with("gltf") {
-        return Err(BodyError::invalid(origin, format!("frame is '{}', expected the glTF frame ({CANONICAL_FRAME})", meta.frame)));
+        return Err(BodyError::invalid(
+            origin,
+            format!(
+                "frame is '{}', expected the glTF frame ({CANONICAL_FRAME})",
+                meta.frame
+            ),
+        ));
     }
     let rd = Reader { st, origin };
     let v = rd.dim("template", 0)?;
@@ -210,11 +266,21 @@ pub fn load_bytes(bytes: &[u8], origin: &str) -> Result<BodyModel, BodyError> {
     };
     let uv = if rd.has("uv_coords") || rd.has("face_uvs") {
         let c = rd.dim("uv_coords", 0)?;
-        let coords = rd.f32("uv_coords", &[c, 2])?.chunks_exact(2).map(|p| [p[0], p[1]]).collect();
+        let coords = rd
+            .f32("uv_coords", &[c, 2])?
+            .chunks_exact(2)
+            .map(|p| [p[0], p[1]])
+            .collect();
         let face_island = rd.u16("face_island", &[f])?;
-        let num_islands = face_island.iter().map(|&s| s as usize + 1).max().unwrap_or(0);
+        let num_islands = face_island
+            .iter()
+            .map(|&s| s as usize + 1)
+            .max()
+            .unwrap_or(0);
         Some(UvLayout {
-            id: meta.uv_layout.clone().ok_or_else(|| BodyError::invalid(origin, "UV tensors present but no 'uv_layout' id"))?,
+            id: meta.uv_layout.clone().ok_or_else(|| {
+                BodyError::invalid(origin, "UV tensors present but no 'uv_layout' id")
+            })?,
             coords,
             face_uvs: triples(rd.u32("face_uvs", &[f, 3])?),
             face_island,
@@ -224,15 +290,22 @@ pub fn load_bytes(bytes: &[u8], origin: &str) -> Result<BodyModel, BodyError> {
         None
     };
     let vertex_part = rd.u8("vertex_part", &[v])?;
-    let mirror = if rd.has("mirror") { Some(rd.u32("mirror", &[v])?) } else { None };
+    let mirror = if rd.has("mirror") {
+        Some(rd.u32("mirror", &[v])?)
+    } else {
+        None
+    };
     let mut rigs = Vec::with_capacity(meta.rigs.len());
     for rm in &meta.rigs {
         rigs.push(read_rig(&rd, rm, v, k)?);
     }
     let find_rig = |name: &str, what: &str| {
-        rigs.iter()
-            .position(|r| r.name == name)
-            .ok_or_else(|| BodyError::invalid(origin, format!("{what} names rig '{name}', which is not in the file")))
+        rigs.iter().position(|r| r.name == name).ok_or_else(|| {
+            BodyError::invalid(
+                origin,
+                format!("{what} names rig '{name}', which is not in the file"),
+            )
+        })
     };
     let fit_rig = find_rig(&meta.fit_rig, "fit_rig")?;
     let smpl24 = JointSet {
@@ -264,7 +337,10 @@ fn read_rig(rd: &Reader<'_>, rm: &RigMeta, v: usize, k: usize) -> Result<Rig, Bo
     let j = rm.joints.len();
     let n = &rm.name;
     if rm.parents.len() != j {
-        return Err(BodyError::invalid(rd.origin, format!("rig '{n}' has {j} joints but {} parents", rm.parents.len())));
+        return Err(BodyError::invalid(
+            rd.origin,
+            format!("rig '{n}' has {j} joints but {} parents", rm.parents.len()),
+        ));
     }
     let parents = rm
         .parents
@@ -273,7 +349,10 @@ fn read_rig(rd: &Reader<'_>, rm: &RigMeta, v: usize, k: usize) -> Result<Rig, Bo
         .map(|(c, &p)| match p {
             -1 => Ok(None),
             p if p >= 0 && (p as usize) < j => Ok(Some(p as usize)),
-            p => Err(BodyError::invalid(rd.origin, format!("rig '{n}': parent {p} of joint {c} is out of range"))),
+            p => Err(BodyError::invalid(
+                rd.origin,
+                format!("rig '{n}': parent {p} of joint {c} is out of range"),
+            )),
         })
         .collect::<Result<Vec<_>, _>>()?;
     let key = |s: &str| format!("rig.{n}.{s}");
@@ -314,18 +393,58 @@ pub fn to_bytes(model: &BodyModel) -> Result<Vec<u8>, BodyError> {
     let f = model.faces.len();
     let k = model.num_shapes;
     let mut tensors: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = vec![
-        ("template".into(), Dtype::F32, vec![v, 3], f32_bytes(model.template.iter().flatten())),
-        ("faces".into(), Dtype::U32, vec![f, 3], u32_bytes(model.faces.iter().flatten())),
-        ("shape_dirs".into(), Dtype::F32, vec![k, v, 3], f32_bytes(&model.shape_dirs)),
-        ("vertex_part".into(), Dtype::U8, vec![v], model.vertex_part.clone()),
+        (
+            "template".into(),
+            Dtype::F32,
+            vec![v, 3],
+            f32_bytes(model.template.iter().flatten()),
+        ),
+        (
+            "faces".into(),
+            Dtype::U32,
+            vec![f, 3],
+            u32_bytes(model.faces.iter().flatten()),
+        ),
+        (
+            "shape_dirs".into(),
+            Dtype::F32,
+            vec![k, v, 3],
+            f32_bytes(&model.shape_dirs),
+        ),
+        (
+            "vertex_part".into(),
+            Dtype::U8,
+            vec![v],
+            model.vertex_part.clone(),
+        ),
     ];
     if let Some(pd) = &model.pose_dirs {
-        tensors.push(("pose_dirs".into(), Dtype::F32, vec![pd.num_features, v, 3], f32_bytes(&pd.dirs)));
+        tensors.push((
+            "pose_dirs".into(),
+            Dtype::F32,
+            vec![pd.num_features, v, 3],
+            f32_bytes(&pd.dirs),
+        ));
     }
     if let Some(uv) = &model.uv {
-        tensors.push(("uv_coords".into(), Dtype::F32, vec![uv.coords.len(), 2], f32_bytes(uv.coords.iter().flatten())));
-        tensors.push(("face_uvs".into(), Dtype::U32, vec![f, 3], u32_bytes(uv.face_uvs.iter().flatten())));
-        tensors.push(("face_island".into(), Dtype::U16, vec![f], u16_bytes(&uv.face_island)));
+        tensors.push((
+            "uv_coords".into(),
+            Dtype::F32,
+            vec![uv.coords.len(), 2],
+            f32_bytes(uv.coords.iter().flatten()),
+        ));
+        tensors.push((
+            "face_uvs".into(),
+            Dtype::U32,
+            vec![f, 3],
+            u32_bytes(uv.face_uvs.iter().flatten()),
+        ));
+        tensors.push((
+            "face_island".into(),
+            Dtype::U16,
+            vec![f],
+            u16_bytes(&uv.face_island),
+        ));
     }
     if let Some(mir) = &model.mirror {
         tensors.push(("mirror".into(), Dtype::U32, vec![v], u32_bytes(mir)));
@@ -334,12 +453,42 @@ pub fn to_bytes(model: &BodyModel) -> Result<Vec<u8>, BodyError> {
         let j = r.joint_names.len();
         let m = r.skin.influences;
         let key = |s: &str| format!("rig.{}.{s}", r.name);
-        tensors.push((key("joint_template"), Dtype::F32, vec![j, 3], f32_bytes(r.joint_template.iter().flatten())));
-        tensors.push((key("joint_shape_dirs"), Dtype::F32, vec![k, j, 3], f32_bytes(&r.joint_shape_dirs)));
-        tensors.push((key("tail_template"), Dtype::F32, vec![j, 3], f32_bytes(r.tail_template.iter().flatten())));
-        tensors.push((key("tail_shape_dirs"), Dtype::F32, vec![k, j, 3], f32_bytes(&r.tail_shape_dirs)));
-        tensors.push((key("skin_joints"), Dtype::U16, vec![v, m], u16_bytes(&r.skin.joints)));
-        tensors.push((key("skin_weights"), Dtype::F32, vec![v, m], f32_bytes(&r.skin.weights)));
+        tensors.push((
+            key("joint_template"),
+            Dtype::F32,
+            vec![j, 3],
+            f32_bytes(r.joint_template.iter().flatten()),
+        ));
+        tensors.push((
+            key("joint_shape_dirs"),
+            Dtype::F32,
+            vec![k, j, 3],
+            f32_bytes(&r.joint_shape_dirs),
+        ));
+        tensors.push((
+            key("tail_template"),
+            Dtype::F32,
+            vec![j, 3],
+            f32_bytes(r.tail_template.iter().flatten()),
+        ));
+        tensors.push((
+            key("tail_shape_dirs"),
+            Dtype::F32,
+            vec![k, j, 3],
+            f32_bytes(&r.tail_shape_dirs),
+        ));
+        tensors.push((
+            key("skin_joints"),
+            Dtype::U16,
+            vec![v, m],
+            u16_bytes(&r.skin.joints),
+        ));
+        tensors.push((
+            key("skin_weights"),
+            Dtype::F32,
+            vec![v, m],
+            f32_bytes(&r.skin.weights),
+        ));
     }
     let meta = Meta {
         format: FORMAT.into(),
@@ -355,7 +504,11 @@ pub fn to_bytes(model: &BodyModel) -> Result<Vec<u8>, BodyError> {
             .map(|r| RigMeta {
                 name: r.name.clone(),
                 joints: r.joint_names.clone(),
-                parents: r.parents.iter().map(|p| p.map_or(-1, |p| p as i64)).collect(),
+                parents: r
+                    .parents
+                    .iter()
+                    .map(|p| p.map_or(-1, |p| p as i64))
+                    .collect(),
             })
             .collect(),
         fit_rig: model.rigs[model.fit_rig].name.clone(),
@@ -365,14 +518,16 @@ pub fn to_bytes(model: &BodyModel) -> Result<Vec<u8>, BodyError> {
         },
         pca: None,
     };
-    let json = serde_json::to_string(&meta).map_err(|e| BodyError::Param(format!("cannot encode metadata: {e}")))?;
+    let json = serde_json::to_string(&meta)
+        .map_err(|e| BodyError::Param(format!("cannot encode metadata: {e}")))?;
     let views = tensors
         .iter()
         .map(|(n, d, s, b)| TensorView::new(*d, s.clone(), b).map(|t| (n.clone(), t)))
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| BodyError::Param(format!("cannot build tensor: {e}")))?;
     let md: HashMap<String, String> = [("densebody".to_string(), json)].into();
-    safetensors::serialize(views, Some(md)).map_err(|e| BodyError::Param(format!("cannot serialise asset: {e}")))
+    safetensors::serialize(views, Some(md))
+        .map_err(|e| BodyError::Param(format!("cannot serialise asset: {e}")))
 }
 
 /// Saves a model as a densebody asset (temporary file + rename).

@@ -15,6 +15,7 @@ pub mod error;
 pub mod lbs;
 pub mod model;
 pub mod pickle;
+pub mod poses;
 pub mod rotation;
 pub mod smpl;
 pub mod smpl_uv;

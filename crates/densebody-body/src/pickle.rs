@@ -9,6 +9,10 @@ use crate::error::BodyError;
 use std::collections::HashMap;
 use std::rc::Rc;
 
+mod arrays;
+use arrays::decode;
+pub(crate) use arrays::fortran_to_c;
+
 /// Largest array (elements) the decoder builds, dense sparse-matrix expansions included.
 const MAX_ELEMENTS: usize = 1 << 28;
 
@@ -105,7 +109,11 @@ type Res<T> = Result<T, String>;
 
 impl<'a> Parser<'a> {
     fn take(&mut self, n: usize) -> Res<&'a [u8]> {
-        let end = self.pos.checked_add(n).filter(|&e| e <= self.b.len()).ok_or("truncated pickle")?;
+        let end = self
+            .pos
+            .checked_add(n)
+            .filter(|&e| e <= self.b.len())
+            .ok_or("truncated pickle")?;
         let s = &self.b[self.pos..end];
         self.pos = end;
         Ok(s)
@@ -114,15 +122,25 @@ impl<'a> Parser<'a> {
         Ok(self.take(1)?[0])
     }
     fn le(&mut self, n: usize) -> Res<u64> {
-        Ok(self.take(n)?.iter().rev().fold(0u64, |a, &x| (a << 8) | x as u64))
+        Ok(self
+            .take(n)?
+            .iter()
+            .rev()
+            .fold(0u64, |a, &x| (a << 8) | x as u64))
     }
     fn len_of(&mut self, n: usize) -> Res<usize> {
         let l = self.le(n)?;
-        usize::try_from(l).ok().filter(|&l| l <= self.b.len() - self.pos).ok_or_else(|| "truncated pickle (length past the end)".to_string())
+        usize::try_from(l)
+            .ok()
+            .filter(|&l| l <= self.b.len() - self.pos)
+            .ok_or_else(|| "truncated pickle (length past the end)".to_string())
     }
     fn line(&mut self) -> Res<&'a str> {
         let rest = &self.b[self.pos..];
-        let n = rest.iter().position(|&c| c == b'\n').ok_or("truncated pickle (unterminated line)")?;
+        let n = rest
+            .iter()
+            .position(|&c| c == b'\n')
+            .ok_or("truncated pickle (unterminated line)")?;
         self.pos += n + 1;
         std::str::from_utf8(&rest[..n]).map_err(|_| "non-UTF-8 text in pickle".to_string())
     }
@@ -130,10 +148,14 @@ impl<'a> Parser<'a> {
         if self.marks.last().is_some_and(|&m| m >= self.stack.len()) {
             return Err("pickle stack underflow (popping past a mark)".into());
         }
-        self.stack.pop().ok_or_else(|| "pickle stack underflow".into())
+        self.stack
+            .pop()
+            .ok_or_else(|| "pickle stack underflow".into())
     }
     fn top(&mut self) -> Res<&mut Value> {
-        self.stack.last_mut().ok_or_else(|| "pickle stack underflow".into())
+        self.stack
+            .last_mut()
+            .ok_or_else(|| "pickle stack underflow".into())
     }
     fn pop_mark(&mut self) -> Res<Vec<Value>> {
         let m = self.marks.pop().ok_or("pickle has no mark to pop to")?;
@@ -148,7 +170,10 @@ impl<'a> Parser<'a> {
     }
     fn obj_mut(&mut self, v: &Value) -> Res<&mut Obj> {
         match v {
-            Value::Obj(i) => self.arena.get_mut(*i).ok_or_else(|| "corrupt object reference".into()),
+            Value::Obj(i) => self
+                .arena
+                .get_mut(*i)
+                .ok_or_else(|| "corrupt object reference".into()),
             _ => Err("expected a container or object on the pickle stack".into()),
         }
     }
@@ -182,7 +207,9 @@ impl<'a> Parser<'a> {
 
     /// Emulates calling a whitelisted global (REDUCE, NEWOBJ, INST, OBJ).
     fn call(&mut self, f: &Value, args: Vec<Value>, newobj: bool) -> Res<Value> {
-        let g = self.global_of(f).ok_or("pickle calls something that is not an allowed global")?;
+        let g = self
+            .global_of(f)
+            .ok_or("pickle calls something that is not an allowed global")?;
         match (g, newobj) {
             (Global::Reconstruct, false) => Ok(self.alloc(Obj::PendingArray)),
             (Global::Dtype, false) => {
@@ -202,18 +229,33 @@ impl<'a> Parser<'a> {
                 Ok(Value::Float(a.data.first().copied().unwrap_or(0.0)))
             }
             (Global::CodecsEncode, false) => match (args.first(), args.get(1)) {
-                (Some(Value::Str(s)), Some(Value::Str(enc))) if matches!(&**enc, "latin1" | "latin-1" | "iso-8859-1") => {
-                    let bytes: Res<Vec<u8>> = s.chars().map(|c| u8::try_from(c as u32).map_err(|_| "non-latin1 text".into())).collect();
+                (Some(Value::Str(s)), Some(Value::Str(enc)))
+                    if matches!(&**enc, "latin1" | "latin-1" | "iso-8859-1") =>
+                {
+                    let bytes: Res<Vec<u8>> = s
+                        .chars()
+                        .map(|c| u8::try_from(c as u32).map_err(|_| "non-latin1 text".into()))
+                        .collect();
                     Ok(Value::Bytes(bytes?.into()))
                 }
                 _ => Err("_codecs.encode is only emulated for latin1 text".into()),
             },
-            (Global::CopyregReconstructor, false) => match (args.first().and_then(|a| self.global_of(a)), args.get(1).and_then(|a| self.global_of(a))) {
-                (Some(Global::Class(class)), Some(Global::Object)) => Ok(self.alloc(Obj::Instance { class, state: None })),
-                _ => Err("copy_reg._reconstructor is only emulated for chumpy/scipy classes over object".into()),
+            (Global::CopyregReconstructor, false) => match (
+                args.first().and_then(|a| self.global_of(a)),
+                args.get(1).and_then(|a| self.global_of(a)),
+            ) {
+                (Some(Global::Class(class)), Some(Global::Object)) => {
+                    Ok(self.alloc(Obj::Instance { class, state: None }))
+                }
+                _ => Err(
+                    "copy_reg._reconstructor is only emulated for chumpy/scipy classes over object"
+                        .into(),
+                ),
             },
             (Global::Class(class), true) => Ok(self.alloc(Obj::Instance { class, state: None })),
-            (g, _) => Err(format!("pickle calls {g:?} in a way SMPL files never do; refusing")),
+            (g, _) => Err(format!(
+                "pickle calls {g:?} in a way SMPL files never do; refusing"
+            )),
         }
     }
 
@@ -238,7 +280,8 @@ impl<'a> Parser<'a> {
                 if t.len() == 5 {
                     t.remove(0); // version
                 }
-                let [shape, dtype, fortran, raw] = <[Value; 4]>::try_from(t).map_err(|_| "numpy array state has the wrong length".to_string())?;
+                let [shape, dtype, fortran, raw] = <[Value; 4]>::try_from(t)
+                    .map_err(|_| "numpy array state has the wrong length".to_string())?;
                 let shape: Vec<usize> = self
                     .tuple_items(&shape)?
                     .iter()
@@ -326,7 +369,11 @@ impl<'a> Parser<'a> {
                     self.stack.push(Value::Int(v as i64))
                 }
                 0x8a | 0x8b => {
-                    let n = if op == 0x8a { self.u8()? as usize } else { self.len_of(4)? };
+                    let n = if op == 0x8a {
+                        self.u8()? as usize
+                    } else {
+                        self.len_of(4)?
+                    };
                     if n > 8 {
                         return Err("pickled integer wider than 64 bits".into());
                     }
@@ -347,11 +394,15 @@ impl<'a> Parser<'a> {
                 }
                 b'L' => {
                     let s = self.line()?.trim().trim_end_matches('L').to_string();
-                    self.stack.push(Value::Int(s.parse().map_err(|_| format!("bad LONG '{s}'"))?))
+                    self.stack.push(Value::Int(
+                        s.parse().map_err(|_| format!("bad LONG '{s}'"))?,
+                    ))
                 }
                 b'F' => {
                     let s = self.line()?.trim().to_string();
-                    self.stack.push(Value::Float(s.parse().map_err(|_| format!("bad FLOAT '{s}'"))?))
+                    self.stack.push(Value::Float(
+                        s.parse().map_err(|_| format!("bad FLOAT '{s}'"))?,
+                    ))
                 }
                 b'G' => {
                     let b = self.take(8)?;
@@ -375,7 +426,8 @@ impl<'a> Parser<'a> {
                         _ => self.len_of(8)?,
                     };
                     let b = self.take(n)?;
-                    let s = std::str::from_utf8(b).map_err(|_| "invalid UTF-8 in pickled text".to_string())?;
+                    let s = std::str::from_utf8(b)
+                        .map_err(|_| "invalid UTF-8 in pickled text".to_string())?;
                     self.stack.push(Value::Str(s.into()))
                 }
                 b')' => {
@@ -500,7 +552,11 @@ impl<'a> Parser<'a> {
                 }
                 b'p' | b'q' | b'r' | 0x94 => {
                     let key = match op {
-                        b'p' => self.line()?.trim().parse().map_err(|_| "bad PUT index".to_string())?,
+                        b'p' => self
+                            .line()?
+                            .trim()
+                            .parse()
+                            .map_err(|_| "bad PUT index".to_string())?,
                         b'q' => self.u8()? as u64,
                         b'r' => self.le(4)?,
                         _ => self.memo.len() as u64,
@@ -510,16 +566,39 @@ impl<'a> Parser<'a> {
                 }
                 b'g' | b'h' | b'j' => {
                     let key = match op {
-                        b'g' => self.line()?.trim().parse().map_err(|_| "bad GET index".to_string())?,
+                        b'g' => self
+                            .line()?
+                            .trim()
+                            .parse()
+                            .map_err(|_| "bad GET index".to_string())?,
                         b'h' => self.u8()? as u64,
                         _ => self.le(4)?,
                     };
-                    let v = self.memo.get(&key).cloned().ok_or_else(|| format!("pickle memo key {key} is not set"))?;
+                    let v = self
+                        .memo
+                        .get(&key)
+                        .cloned()
+                        .ok_or_else(|| format!("pickle memo key {key} is not set"))?;
                     self.stack.push(v)
                 }
-                b'P' | b'Q' => return Err("pickle uses persistent ids, which are refused (nothing was executed)".into()),
-                0x82..=0x84 => return Err("pickle uses the extension registry (a callable lookup), which is refused".into()),
-                op => return Err(format!("unsupported pickle opcode 0x{op:02x} at byte {}", self.pos - 1)),
+                b'P' | b'Q' => {
+                    return Err(
+                        "pickle uses persistent ids, which are refused (nothing was executed)"
+                            .into(),
+                    )
+                }
+                0x82..=0x84 => {
+                    return Err(
+                        "pickle uses the extension registry (a callable lookup), which is refused"
+                            .into(),
+                    )
+                }
+                op => {
+                    return Err(format!(
+                        "unsupported pickle opcode 0x{op:02x} at byte {}",
+                        self.pos - 1
+                    ))
+                }
             }
         }
     }
@@ -537,81 +616,6 @@ fn pairs(items: Vec<Value>) -> Res<Vec<(Value, Value)>> {
     Ok(out)
 }
 
-/// Decodes raw numpy data of type `code` (e.g. "f8", "<i4", "b1").
-fn decode(code: &str, little: bool, shape: Vec<usize>, raw: &[u8]) -> Res<NdArray> {
-    let (order, code) = match code.as_bytes().first() {
-        Some(b'<') => (Some(true), &code[1..]),
-        Some(b'>') => (Some(false), &code[1..]),
-        Some(b'|' | b'=') => (None, &code[1..]),
-        _ => (None, code),
-    };
-    let little = order.unwrap_or(little);
-    if code.starts_with('O') {
-        return Err("numpy object arrays (dtype 'O') are not supported".into());
-    }
-    let size: usize = code
-        .get(1..)
-        .and_then(|s| s.parse().ok())
-        .filter(|s| matches!(s, 1 | 2 | 4 | 8))
-        .ok_or_else(|| format!("unsupported numpy dtype '{code}'"))?;
-    let n = shape
-        .iter()
-        .try_fold(1usize, |a, &d| a.checked_mul(d))
-        .filter(|&n| n <= MAX_ELEMENTS)
-        .ok_or("numpy array is too large")?;
-    if n.checked_mul(size) != Some(raw.len()) {
-        return Err(format!("numpy array data is {} bytes, shape {shape:?} of '{code}' needs {}", raw.len(), n.saturating_mul(size)));
-    }
-    let kind = code.as_bytes()[0];
-    let data = raw
-        .chunks_exact(size)
-        .map(|c| {
-            let mut b = [0u8; 8];
-            if little {
-                b[..size].copy_from_slice(c);
-            } else {
-                for (d, s) in b[..size].iter_mut().zip(c.iter().rev()) {
-                    *d = *s;
-                }
-            }
-            let u = u64::from_le_bytes(b);
-            Ok(match (kind, size) {
-                (b'f', 8) => f64::from_bits(u),
-                (b'f', 4) => f32::from_bits(u as u32) as f64,
-                (b'f', 2) => half::f16::from_bits(u as u16).to_f64(),
-                (b'i', s) => ((u << (64 - 8 * s)) as i64 >> (64 - 8 * s)) as f64,
-                (b'u' | b'b', _) => u as f64,
-                _ => return Err(format!("unsupported numpy dtype '{code}'")),
-            })
-        })
-        .collect::<Res<Vec<f64>>>()?;
-    Ok(NdArray { shape, data })
-}
-
-/// Reorders a Fortran-order array into C order.
-pub(crate) fn fortran_to_c(a: NdArray) -> NdArray {
-    let nd = a.shape.len();
-    if nd < 2 {
-        return a;
-    }
-    let mut out = vec![0.0; a.data.len()];
-    let mut idx = vec![0usize; nd];
-    for (c_pos, o) in out.iter_mut().enumerate() {
-        // Fortran offset of the C-order multi-index.
-        let mut rem = c_pos;
-        for d in (0..nd).rev() {
-            idx[d] = rem % a.shape[d];
-            rem /= a.shape[d];
-        }
-        let mut f = 0;
-        for d in (0..nd).rev() {
-            f = f * a.shape[d] + idx[d];
-        }
-        *o = a.data[f];
-    }
-    NdArray { shape: a.shape, data: out }
-}
-
 /// Decodes a pickle; `origin` names the file in errors.
 pub fn parse(bytes: &[u8], origin: &str) -> Result<Pickle, BodyError> {
     let mut p = Parser {
@@ -623,110 +627,8 @@ pub fn parse(bytes: &[u8], origin: &str) -> Result<Pickle, BodyError> {
         arena: Vec::new(),
     };
     let root = p.run().map_err(|e| BodyError::invalid(origin, e))?;
-    Ok(Pickle { arena: p.arena, root })
-}
-
-impl Pickle {
-    fn obj(&self, v: &Value) -> Option<&Obj> {
-        match v {
-            Value::Obj(i) => self.arena.get(*i),
-            _ => None,
-        }
-    }
-
-    /// Looks `key` up in a dict value (keys may be text or Python 2 byte strings).
-    pub fn get<'s>(&'s self, dict: &Value, key: &str) -> Option<&'s Value> {
-        match self.obj(dict)? {
-            Obj::Dict(items) => items.iter().find(|(k, _)| text(k).is_some_and(|t| t == key)).map(|(_, v)| v),
-            _ => None,
-        }
-    }
-
-    /// The keys of a dict value that are text.
-    pub fn keys(&self, dict: &Value) -> Vec<String> {
-        match self.obj(dict) {
-            Some(Obj::Dict(items)) => items.iter().filter_map(|(k, _)| text(k)).collect(),
-            _ => vec![],
-        }
-    }
-
-    /// The dense array held by `v`: a numpy array, a chumpy `Ch` wrapping one
-    /// (state key `x`), or a scipy CSC/CSR matrix (expanded to dense).
-    pub fn array(&self, v: &Value) -> Result<NdArray, String> {
-        self.array_at(v, 0)
-    }
-
-    fn array_at(&self, v: &Value, depth: usize) -> Result<NdArray, String> {
-        if depth > 4 {
-            return Err("array is wrapped too deeply".into());
-        }
-        let mut cur = v.clone();
-        for _ in 0..8 {
-            match self.obj(&cur) {
-                Some(Obj::Array(a)) => return Ok((**a).clone()),
-                Some(Obj::Instance { class: Class::Chumpy, state: Some(s) }) => {
-                    cur = self.get(s, "x").ok_or("chumpy object has no 'x' array in its state")?.clone();
-                }
-                Some(Obj::Instance { class: c @ (Class::Csc | Class::Csr), state: Some(s) }) => return self.sparse(s, *c, depth),
-                Some(Obj::Instance { state: None, .. }) => return Err("object has no state".into()),
-                Some(Obj::PendingArray) => return Err("numpy array was never filled in".into()),
-                Some(Obj::List(_) | Obj::Tuple(_) | Obj::Dict(_)) => return Err("expected an array, found a Python container".into()),
-                _ => return Err("expected an array".into()),
-            }
-        }
-        Err("array is wrapped too deeply".into())
-    }
-
-    fn sparse(&self, s: &Value, class: Class, depth: usize) -> Result<NdArray, String> {
-        let field = |k: &str| -> Result<NdArray, String> {
-            self.array_at(self.get(s, k).ok_or_else(|| format!("sparse matrix has no '{k}'"))?, depth + 1)
-        };
-        let shape = self.get(s, "_shape").or_else(|| self.get(s, "shape")).ok_or("sparse matrix has no shape")?;
-        let dims: Vec<usize> = match self.obj(shape) {
-            Some(Obj::Tuple(t)) => t
-                .iter()
-                .map(|x| match x {
-                    Value::Int(n) if *n >= 0 => Ok(*n as usize),
-                    _ => Err("bad sparse shape".to_string()),
-                })
-                .collect::<Result<_, _>>()?,
-            _ => return Err("bad sparse shape".into()),
-        };
-        let [rows, cols] = <[usize; 2]>::try_from(dims).map_err(|_| "sparse matrix is not 2-D".to_string())?;
-        let n = rows.checked_mul(cols).filter(|&n| n <= MAX_ELEMENTS).ok_or("sparse matrix is too large")?;
-        let (data, indices, indptr) = (field("data")?.data, field("indices")?.data, field("indptr")?.data);
-        let (outer, inner) = if class == Class::Csc { (cols, rows) } else { (rows, cols) };
-        if indptr.len() != outer + 1 || indices.len() != data.len() {
-            return Err("sparse matrix index arrays have inconsistent lengths".into());
-        }
-        let mut out = vec![0.0; n];
-        for o in 0..outer {
-            let (a, b) = (indptr[o], indptr[o + 1]);
-            if !(a >= 0.0 && a <= b && b as usize <= data.len()) {
-                return Err("sparse matrix indptr is out of range".into());
-            }
-            for e in a as usize..b as usize {
-                let i = indices[e];
-                if !(i >= 0.0 && (i as usize) < inner) {
-                    return Err("sparse matrix index is out of range".into());
-                }
-                let (r, c) = if class == Class::Csc { (i as usize, o) } else { (o, i as usize) };
-                out[r * cols + c] += data[e];
-            }
-        }
-        Ok(NdArray { shape: vec![rows, cols], data: out })
-    }
-
-    /// A text value (Python 3 str or Python 2 byte string decoded as latin1).
-    pub fn text(&self, v: &Value) -> Option<String> {
-        text(v)
-    }
-}
-
-fn text(v: &Value) -> Option<String> {
-    match v {
-        Value::Str(s) => Some(s.to_string()),
-        Value::Bytes(b) => Some(b.iter().map(|&c| c as char).collect()),
-        _ => None,
-    }
+    Ok(Pickle {
+        arena: p.arena,
+        root,
+    })
 }

@@ -43,11 +43,26 @@ pub struct SmplArrays {
 pub fn load_smpl(path: &Path, opts: &SmplOptions) -> Result<BodyModel, BodyError> {
     let origin = path.display().to_string();
     let bytes = read_limited(path)?;
-    let name = format!("smpl:{}", path.file_stem().map(|s| s.to_string_lossy()).unwrap_or_default());
-    let arrays = match path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref() {
+    let name = format!(
+        "smpl:{}",
+        path.file_stem()
+            .map(|s| s.to_string_lossy())
+            .unwrap_or_default()
+    );
+    let arrays = match path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+        .as_deref()
+    {
         Some("npz") => read_npz(&bytes, &origin)?,
         Some("pkl") => read_pkl(&bytes, &origin)?,
-        _ => return Err(BodyError::invalid(&origin, "SMPL files must end in .npz or .pkl")),
+        _ => {
+            return Err(BodyError::invalid(
+                &origin,
+                "SMPL files must end in .npz or .pkl",
+            ))
+        }
     };
     from_arrays(&arrays, &name, &origin, opts)
 }
@@ -58,12 +73,17 @@ pub fn read_npz(bytes: &[u8], origin: &str) -> Result<SmplArrays, BodyError> {
         .map_err(|e| BodyError::invalid(origin, format!("not a readable .npz (zip) file: {e}")))?;
     let mut get = |key: &str| -> Result<Option<NdArray>, BodyError> {
         let bad = |p: String| BodyError::invalid(origin, format!("array '{key}': {p}"));
-        match ar.by_name(key).map_err(|e| bad(format!("cannot read: {e}")))? {
+        match ar
+            .by_name(key)
+            .map_err(|e| bad(format!("cannot read: {e}")))?
+        {
             Some(npy) => read_npy(npy).map(Some).map_err(bad),
             None => Ok(None),
         }
     };
-    let req = |v: Option<NdArray>, key: &str| v.ok_or_else(|| BodyError::invalid(origin, format!("array '{key}' is missing")));
+    let req = |v: Option<NdArray>, key: &str| {
+        v.ok_or_else(|| BodyError::invalid(origin, format!("array '{key}' is missing")))
+    };
     Ok(SmplArrays {
         v_template: req(get("v_template")?, "v_template")?,
         shapedirs: req(get("shapedirs")?, "shapedirs")?,
@@ -84,7 +104,10 @@ fn read_npy<R: std::io::Read>(npy: npyz::NpyFile<R>) -> Result<NdArray, String> 
     if npy.uses_pickled_array() {
         return Err("numpy object arrays (dtype 'O') are not supported; re-save the file with plain numeric arrays".into());
     }
-    let n = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).filter(|&n| n <= 1 << 28);
+    let n = shape
+        .iter()
+        .try_fold(1usize, |a, &d| a.checked_mul(d))
+        .filter(|&n| n <= 1 << 28);
     if n.is_none() {
         return Err(format!("shape {shape:?} is too large"));
     }
@@ -92,15 +115,44 @@ fn read_npy<R: std::io::Read>(npy: npyz::NpyFile<R>) -> Result<NdArray, String> 
     let e = |e: std::io::Error| format!("truncated or unreadable data: {e}");
     let data: Vec<f64> = match (ts.type_char(), ts.size_field()) {
         (TypeChar::Float, 8) => npy.into_vec::<f64>().map_err(e)?,
-        (TypeChar::Float, 4) => npy.into_vec::<f32>().map_err(e)?.into_iter().map(f64::from).collect(),
-        (TypeChar::Int, 8) => npy.into_vec::<i64>().map_err(e)?.into_iter().map(|x| x as f64).collect(),
-        (TypeChar::Int, 4) => npy.into_vec::<i32>().map_err(e)?.into_iter().map(f64::from).collect(),
-        (TypeChar::Uint, 8) => npy.into_vec::<u64>().map_err(e)?.into_iter().map(|x| x as f64).collect(),
-        (TypeChar::Uint, 4) => npy.into_vec::<u32>().map_err(e)?.into_iter().map(f64::from).collect(),
+        (TypeChar::Float, 4) => npy
+            .into_vec::<f32>()
+            .map_err(e)?
+            .into_iter()
+            .map(f64::from)
+            .collect(),
+        (TypeChar::Int, 8) => npy
+            .into_vec::<i64>()
+            .map_err(e)?
+            .into_iter()
+            .map(|x| x as f64)
+            .collect(),
+        (TypeChar::Int, 4) => npy
+            .into_vec::<i32>()
+            .map_err(e)?
+            .into_iter()
+            .map(f64::from)
+            .collect(),
+        (TypeChar::Uint, 8) => npy
+            .into_vec::<u64>()
+            .map_err(e)?
+            .into_iter()
+            .map(|x| x as f64)
+            .collect(),
+        (TypeChar::Uint, 4) => npy
+            .into_vec::<u32>()
+            .map_err(e)?
+            .into_iter()
+            .map(f64::from)
+            .collect(),
         _ => return Err(format!("unsupported dtype '{ts}'")),
     };
     let a = NdArray { shape, data };
-    Ok(if fortran { crate::pickle::fortran_to_c(a) } else { a })
+    Ok(if fortran {
+        crate::pickle::fortran_to_c(a)
+    } else {
+        a
+    })
 }
 
 /// Parses SMPL arrays from `.pkl` bytes (restricted decoder; never runs code).
@@ -108,12 +160,23 @@ pub fn read_pkl(bytes: &[u8], origin: &str) -> Result<SmplArrays, BodyError> {
     let p = crate::pickle::parse(bytes, origin)?;
     let get = |key: &str| -> Result<Option<NdArray>, BodyError> {
         match p.get(&p.root, key) {
-            Some(v) => p.array(v).map(Some).map_err(|e| BodyError::invalid(origin, format!("entry '{key}': {e}"))),
+            Some(v) => p
+                .array(v)
+                .map(Some)
+                .map_err(|e| BodyError::invalid(origin, format!("entry '{key}': {e}"))),
             None => Ok(None),
         }
     };
     let req = |v: Option<NdArray>, key: &str| {
-        v.ok_or_else(|| BodyError::invalid(origin, format!("entry '{key}' is missing (the pickle holds {:?})", p.keys(&p.root))))
+        v.ok_or_else(|| {
+            BodyError::invalid(
+                origin,
+                format!(
+                    "entry '{key}' is missing (the pickle holds {:?})",
+                    p.keys(&p.root)
+                ),
+            )
+        })
     };
     Ok(SmplArrays {
         v_template: req(get("v_template")?, "v_template")?,
@@ -126,20 +189,47 @@ pub fn read_pkl(bytes: &[u8], origin: &str) -> Result<SmplArrays, BodyError> {
     })
 }
 
-fn expect_shape(origin: &str, key: &str, a: &NdArray, want: &[Option<usize>]) -> Result<(), BodyError> {
-    let ok = a.shape.len() == want.len() && a.shape.iter().zip(want).all(|(&g, w)| w.is_none_or(|w| g == w));
+fn expect_shape(
+    origin: &str,
+    key: &str,
+    a: &NdArray,
+    want: &[Option<usize>],
+) -> Result<(), BodyError> {
+    let ok = a.shape.len() == want.len()
+        && a.shape
+            .iter()
+            .zip(want)
+            .all(|(&g, w)| w.is_none_or(|w| g == w));
     if !ok {
-        let w: Vec<String> = want.iter().map(|w| w.map_or("?".into(), |w| w.to_string())).collect();
-        return Err(BodyError::invalid(origin, format!("'{key}' has shape {:?}, expected ({})", a.shape, w.join(", "))));
+        let w: Vec<String> = want
+            .iter()
+            .map(|w| w.map_or("?".into(), |w| w.to_string()))
+            .collect();
+        return Err(BodyError::invalid(
+            origin,
+            format!(
+                "'{key}' has shape {:?}, expected ({})",
+                a.shape,
+                w.join(", ")
+            ),
+        ));
     }
     if let Some(i) = a.data.iter().position(|x| !x.is_finite()) {
-        return Err(BodyError::invalid(origin, format!("'{key}' value {i} is not finite ({})", a.data[i])));
+        return Err(BodyError::invalid(
+            origin,
+            format!("'{key}' value {i} is not finite ({})", a.data[i]),
+        ));
     }
     Ok(())
 }
 
 /// Converts SMPL arrays into a validated [`BodyModel`].
-pub fn from_arrays(a: &SmplArrays, name: &str, origin: &str, opts: &SmplOptions) -> Result<BodyModel, BodyError> {
+pub fn from_arrays(
+    a: &SmplArrays,
+    name: &str,
+    origin: &str,
+    opts: &SmplOptions,
+) -> Result<BodyModel, BodyError> {
     let bad = |p: String| BodyError::invalid(origin, p);
     let v = a.v_template.shape.first().copied().unwrap_or(0);
     expect_shape(origin, "v_template", &a.v_template, &[Some(v), Some(3)])?;
@@ -147,24 +237,43 @@ pub fn from_arrays(a: &SmplArrays, name: &str, origin: &str, opts: &SmplOptions)
     let kf = a.shapedirs.shape[2];
     let k = opts.num_betas.unwrap_or(kf);
     if k > kf {
-        return Err(bad(format!("{k} shape directions requested, the file has {kf}")));
+        return Err(bad(format!(
+            "{k} shape directions requested, the file has {kf}"
+        )));
     }
     let j = a.kintree_table.shape.get(1).copied().unwrap_or(0);
-    expect_shape(origin, "kintree_table", &a.kintree_table, &[Some(2), Some(j)])?;
+    expect_shape(
+        origin,
+        "kintree_table",
+        &a.kintree_table,
+        &[Some(2), Some(j)],
+    )?;
     if j != 24 {
-        return Err(bad(format!("kintree_table has {j} joints; only SMPL (24 joints) is supported")));
+        return Err(bad(format!(
+            "kintree_table has {j} joints; only SMPL (24 joints) is supported"
+        )));
     }
     expect_shape(origin, "J_regressor", &a.j_regressor, &[Some(j), Some(v)])?;
     expect_shape(origin, "weights", &a.weights, &[Some(v), Some(j)])?;
     let nf = a.f.shape.first().copied().unwrap_or(0);
     expect_shape(origin, "f", &a.f, &[Some(nf), Some(3)])?;
     if let Some(pd) = &a.posedirs {
-        expect_shape(origin, "posedirs", pd, &[Some(v), Some(3), Some(9 * (j - 1))])?;
+        expect_shape(
+            origin,
+            "posedirs",
+            pd,
+            &[Some(v), Some(3), Some(9 * (j - 1))],
+        )?;
     }
     if v == 0 || nf == 0 {
         return Err(bad("the model has no vertices or no faces".into()));
     }
-    let template: Vec<[f32; 3]> = a.v_template.data.chunks_exact(3).map(|c| [c[0] as f32, c[1] as f32, c[2] as f32]).collect();
+    let template: Vec<[f32; 3]> = a
+        .v_template
+        .data
+        .chunks_exact(3)
+        .map(|c| [c[0] as f32, c[1] as f32, c[2] as f32])
+        .collect();
     let faces = a
         .f
         .data
@@ -207,14 +316,17 @@ pub fn from_arrays(a: &SmplArrays, name: &str, origin: &str, opts: &SmplOptions)
             for c in 0..3 {
                 joints[ji][c] += w * a.v_template.data[vi * 3 + c];
                 for kk in 0..k {
-                    joint_dirs[(kk * j + ji) * 3 + c] += w * a.shapedirs.data[(vi * 3 + c) * kf + kk];
+                    joint_dirs[(kk * j + ji) * 3 + c] +=
+                        w * a.shapedirs.data[(vi * 3 + c) * kf + kk];
                 }
             }
         }
     }
     let (tails, tail_dirs) = tails(&parents, &joints, &joint_dirs, k);
     let skin = sparse_weights(&a.weights, v, j, origin)?;
-    let vertex_part: Vec<u8> = (0..v).map(|vi| skin.joints[vi * skin.influences] as u8).collect();
+    let vertex_part: Vec<u8> = (0..v)
+        .map(|vi| skin.joints[vi * skin.influences] as u8)
+        .collect();
     let mut model = BodyModel {
         name: name.to_string(),
         licence: "User-supplied SMPL-family model: licence-gated, not redistributable; see the licence that came with the file".into(),
@@ -256,7 +368,10 @@ fn parents_from_kintree(kt: &NdArray, origin: &str) -> Result<Vec<Option<usize>>
     let (row0, row1) = kt.data.split_at(j);
     // Row 1 holds the joint ids; SMPL files use 0..J in order.
     if row1.iter().enumerate().any(|(i, &id)| id != i as f64) {
-        return Err(BodyError::invalid(origin, format!("kintree_table row 1 is {row1:?}, expected joint ids 0..{j} in order")));
+        return Err(BodyError::invalid(
+            origin,
+            format!("kintree_table row 1 is {row1:?}, expected joint ids 0..{j} in order"),
+        ));
     }
     (0..j)
         .map(|c| {
@@ -276,7 +391,12 @@ fn parents_from_kintree(kt: &NdArray, origin: &str) -> Result<Vec<Option<usize>>
 
 /// Bone tails: the child nearest the mid-plane (so pelvis and spine tails follow the
 /// spine), or for leaves the head extended by half the parent bone.
-fn tails(parents: &[Option<usize>], joints: &[[f64; 3]], dirs: &[f64], k: usize) -> (Vec<[f32; 3]>, Vec<f32>) {
+fn tails(
+    parents: &[Option<usize>],
+    joints: &[[f64; 3]],
+    dirs: &[f64],
+    k: usize,
+) -> (Vec<[f32; 3]>, Vec<f32>) {
     let j = joints.len();
     let mut tails = Vec::with_capacity(j);
     let mut tail_dirs = vec![0f32; k * j * 3];
@@ -313,11 +433,17 @@ fn sparse_weights(w: &NdArray, v: usize, j: usize, origin: &str) -> Result<SkinW
     for vi in 0..v {
         let row = &w.data[vi * j..(vi + 1) * j];
         if let Some(x) = row.iter().find(|&&x| x < 0.0) {
-            return Err(BodyError::invalid(origin, format!("'weights' of vertex {vi} has a negative value {x}")));
+            return Err(BodyError::invalid(
+                origin,
+                format!("'weights' of vertex {vi} has a negative value {x}"),
+            ));
         }
         let s: f64 = row.iter().sum();
         if (s - 1.0).abs() > 1e-3 {
-            return Err(BodyError::invalid(origin, format!("'weights' of vertex {vi} sum to {s}, not 1")));
+            return Err(BodyError::invalid(
+                origin,
+                format!("'weights' of vertex {vi} sum to {s}, not 1"),
+            ));
         }
         m = m.max(row.iter().filter(|&&x| x > 0.0).count());
     }
@@ -325,7 +451,12 @@ fn sparse_weights(w: &NdArray, v: usize, j: usize, origin: &str) -> Result<SkinW
     let mut weights = vec![0f32; v * m];
     for vi in 0..v {
         let row = &w.data[vi * j..(vi + 1) * j];
-        let mut nz: Vec<(usize, f64)> = row.iter().copied().enumerate().filter(|&(_, x)| x > 0.0).collect();
+        let mut nz: Vec<(usize, f64)> = row
+            .iter()
+            .copied()
+            .enumerate()
+            .filter(|&(_, x)| x > 0.0)
+            .collect();
         nz.sort_by(|a, b| b.1.total_cmp(&a.1));
         let s: f64 = nz.iter().map(|x| x.1).sum();
         for (slot, &(ji, x)) in nz.iter().enumerate() {
@@ -350,12 +481,20 @@ pub fn compute_mirror(template: &[[f32; 3]]) -> Option<Vec<u32>> {
         let (best, d2) = template
             .iter()
             .enumerate()
-            .map(|(i, o)| (i, (o[0] - q[0]).powi(2) + (o[1] - q[1]).powi(2) + (o[2] - q[2]).powi(2)))
+            .map(|(i, o)| {
+                (
+                    i,
+                    (o[0] - q[0]).powi(2) + (o[1] - q[1]).powi(2) + (o[2] - q[2]).powi(2),
+                )
+            })
             .min_by(|a, b| a.1.total_cmp(&b.1))?;
         if d2 > TOL2 {
             return None;
         }
         mir.push(best as u32);
     }
-    mir.iter().enumerate().all(|(i, &m)| mir[m as usize] as usize == i).then_some(mir)
+    mir.iter()
+        .enumerate()
+        .all(|(i, &m)| mir[m as usize] as usize == i)
+        .then_some(mir)
 }

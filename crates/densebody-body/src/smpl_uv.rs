@@ -29,13 +29,22 @@ fn fnv(data: impl Iterator<Item = u32>) -> u64 {
 }
 
 /// Reads the UV layout of a model with `faces` over `num_vertices` vertices from `path`.
-pub fn load_uv_obj(path: &Path, faces: &[[u32; 3]], num_vertices: usize) -> Result<UvLayout, BodyError> {
+pub fn load_uv_obj(
+    path: &Path,
+    faces: &[[u32; 3]],
+    num_vertices: usize,
+) -> Result<UvLayout, BodyError> {
     let bytes = crate::asset::read_limited(path)?;
     uv_from_obj_bytes(&bytes, &path.display().to_string(), faces, num_vertices)
 }
 
 /// See [`load_uv_obj`]; `origin` names the file in errors.
-pub fn uv_from_obj_bytes(bytes: &[u8], origin: &str, faces: &[[u32; 3]], num_vertices: usize) -> Result<UvLayout, BodyError> {
+pub fn uv_from_obj_bytes(
+    bytes: &[u8],
+    origin: &str,
+    faces: &[[u32; 3]],
+    num_vertices: usize,
+) -> Result<UvLayout, BodyError> {
     let bad = |p: String| BodyError::invalid(origin, p);
     let opts = tobj::LoadOptions {
         triangulate: true,
@@ -53,20 +62,33 @@ pub fn uv_from_obj_bytes(bytes: &[u8], origin: &str, faces: &[[u32; 3]], num_ver
     for (mi, m) in models.iter().enumerate() {
         let mesh = &m.mesh;
         if mesh.texcoord_indices.len() != mesh.indices.len() {
-            return Err(bad(format!("object '{}' has faces without UV (vt) indices", m.name)));
+            return Err(bad(format!(
+                "object '{}' has faces without UV (vt) indices",
+                m.name
+            )));
         }
         let base = coords.len() as u32;
         for (t, c) in mesh.texcoords.chunks_exact(2).enumerate() {
             let uv = [c[0], c[1]];
             if !uv.iter().all(|x| (0.0..=1.0).contains(x)) {
-                return Err(bad(format!("UV coordinate {} {uv:?} is outside [0, 1]", base as usize + t)));
+                return Err(bad(format!(
+                    "UV coordinate {} {uv:?} is outside [0, 1]",
+                    base as usize + t
+                )));
             }
             coords.push(uv);
         }
-        for (tri, tuv) in mesh.indices.chunks_exact(3).zip(mesh.texcoord_indices.chunks_exact(3)) {
+        for (tri, tuv) in mesh
+            .indices
+            .chunks_exact(3)
+            .zip(mesh.texcoord_indices.chunks_exact(3))
+        {
             let fi = face_uvs.len();
             let Some(model_face) = faces.get(fi) else {
-                return Err(bad(format!("has more faces than the model's {}", faces.len())));
+                return Err(bad(format!(
+                    "has more faces than the model's {}",
+                    faces.len()
+                )));
             };
             for c in 0..3 {
                 let want = model_face[c];
@@ -82,20 +104,30 @@ pub fn uv_from_obj_bytes(bytes: &[u8], origin: &str, faces: &[[u32; 3]], num_ver
             let t = [tuv[0] + base, tuv[1] + base, tuv[2] + base];
             // tobj silently substitutes a missing vt index: two corners then share one UV.
             if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
-                return Err(bad(format!("face {fi} has corners sharing one UV index (faces without UV (vt) indices?)")));
+                return Err(bad(format!(
+                    "face {fi} has corners sharing one UV index (faces without UV (vt) indices?)"
+                )));
             }
             if t.iter().any(|&x| x as usize >= coords.len()) {
-                return Err(bad(format!("face {fi} has a UV index past the UV coordinates")));
+                return Err(bad(format!(
+                    "face {fi} has a UV index past the UV coordinates"
+                )));
             }
             face_uvs.push(t);
         }
     }
     if face_uvs.len() != faces.len() {
-        return Err(bad(format!("has {} faces, the model has {}", face_uvs.len(), faces.len())));
+        return Err(bad(format!(
+            "has {} faces, the model has {}",
+            face_uvs.len(),
+            faces.len()
+        )));
     }
     let nused = used.iter().filter(|&&u| u).count();
     if nused != num_vertices {
-        return Err(bad(format!("uses {nused} vertices, the model has {num_vertices}")));
+        return Err(bad(format!(
+            "uses {nused} vertices, the model has {num_vertices}"
+        )));
     }
     // Islands: faces connected through shared UV coordinates.
     let mut parent: Vec<u32> = (0..coords.len() as u32).collect();
@@ -110,13 +142,19 @@ pub fn uv_from_obj_bytes(bytes: &[u8], origin: &str, faces: &[[u32; 3]], num_ver
     for t in &face_uvs {
         let root = find(&mut parent, t[0]);
         let n = island_of.len();
-        let id = *island_of.entry(root).or_insert(n.min(u16::MAX as usize) as u16);
+        let id = *island_of
+            .entry(root)
+            .or_insert(n.min(u16::MAX as usize) as u16);
         face_island.push(id);
     }
     if island_of.len() > u16::MAX as usize {
         return Err(bad(format!("has {} UV islands, too many", island_of.len())));
     }
-    let hash = fnv(coords.iter().flatten().map(|x| x.to_bits()).chain(face_uvs.iter().flatten().copied()));
+    let hash = fnv(coords
+        .iter()
+        .flatten()
+        .map(|x| x.to_bits())
+        .chain(face_uvs.iter().flatten().copied()));
     Ok(UvLayout {
         id: format!("smpl-uv-{hash:016x}"),
         coords,

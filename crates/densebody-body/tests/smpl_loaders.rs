@@ -32,7 +32,10 @@ fn load_err(p: &Path) -> String {
     match load(p) {
         Ok(_) => panic!("{} loaded but should have been refused", p.display()),
         Err(e) => {
-            assert!(e.contains(&p.display().to_string()), "error does not name the file: {e}");
+            assert!(
+                e.contains(&p.display().to_string()),
+                "error does not name the file: {e}"
+            );
             e
         }
     }
@@ -42,8 +45,14 @@ fn load_err(p: &Path) -> String {
 fn random_params(seed: u64, k: usize) -> (Vec<f64>, Vec<[f64; 3]>, [f64; 3]) {
     let mut r = Rng(seed);
     let beta = (0..k).map(|_| 2.0 * r.next()).collect();
-    let theta = (0..NJ).map(|_| [0.6 * r.next(), 0.6 * r.next(), 0.6 * r.next()]).collect();
-    (beta, theta, [0.3 * r.next(), 0.2 * r.next(), -0.5 * r.next()])
+    let theta = (0..NJ)
+        .map(|_| [0.6 * r.next(), 0.6 * r.next(), 0.6 * r.next()])
+        .collect();
+    (
+        beta,
+        theta,
+        [0.3 * r.next(), 0.2 * r.next(), -0.5 * r.next()],
+    )
 }
 
 fn assert_poses_like_reference(m: &BodyModel, a: &SmplArrays, seed: u64, k: usize) {
@@ -66,7 +75,10 @@ fn assert_poses_like_reference(m: &BodyModel, a: &SmplArrays, seed: u64, k: usiz
             worst = worst.max((p[c] as f64 - r[c]).abs());
         }
     }
-    assert!(worst < 1e-5, "posed vertices/joints differ from the SMPL reference by {worst} m");
+    assert!(
+        worst < 1e-5,
+        "posed vertices/joints differ from the SMPL reference by {worst} m"
+    );
 }
 
 #[test]
@@ -75,12 +87,18 @@ fn npz_loads_with_smpl_rig_and_poses_like_reference() {
     let a = smpl_arrays(10);
     let p = npz_file(dir.path(), "model.npz", &a);
     let m = load(&p).unwrap();
-    assert_eq!((m.num_vertices(), m.faces.len(), m.num_shapes), (NV, NF, 10));
+    assert_eq!(
+        (m.num_vertices(), m.faces.len(), m.num_shapes),
+        (NV, NF, 10)
+    );
     assert_eq!(m.rigs.len(), 1);
     let r = &m.rigs[0];
     assert_eq!(r.name, "smpl");
     assert_eq!(r.joint_names, SMPL24_NAMES.to_vec());
-    let want_parents: Vec<Option<usize>> = synth::PARENTS.iter().map(|&p| usize::try_from(p).ok()).collect();
+    let want_parents: Vec<Option<usize>> = synth::PARENTS
+        .iter()
+        .map(|&p| usize::try_from(p).ok())
+        .collect();
     assert_eq!(r.parents, want_parents);
     assert_eq!(m.smpl24.names, SMPL24_NAMES.to_vec());
     assert!(m.pose_dirs.is_some());
@@ -127,7 +145,9 @@ fn tails_and_parts_follow_the_skeleton() {
     let mir = m.mirror.as_ref().expect("mirror table");
     for (v, &w) in mir.iter().enumerate() {
         let (p, q) = (m.template[v], m.template[w as usize]);
-        assert!((p[0] + q[0]).abs() < 1e-6 && (p[1] - q[1]).abs() < 1e-6 && (p[2] - q[2]).abs() < 1e-6);
+        assert!(
+            (p[0] + q[0]).abs() < 1e-6 && (p[1] - q[1]).abs() < 1e-6 && (p[2] - q[2]).abs() < 1e-6
+        );
         assert_eq!(mir[w as usize] as usize, v);
     }
 }
@@ -138,12 +158,18 @@ fn three_hundred_betas_truncate_on_request() {
     let a = smpl_arrays(300);
     let p = npz_file(dir.path(), "m300.npz", &a);
     assert_eq!(load(&p).unwrap().num_shapes, 300);
-    let opts = SmplOptions { num_betas: Some(10), ..Default::default() };
+    let opts = SmplOptions {
+        num_betas: Some(10),
+        ..Default::default()
+    };
     let m = load_smpl(&p, &opts).unwrap();
     assert_eq!(m.num_shapes, 10);
     assert_eq!(m.shape_dirs.len(), 10 * NV * 3);
     assert_poses_like_reference(&m, &a, 9, 10);
-    let too_many = SmplOptions { num_betas: Some(301), ..Default::default() };
+    let too_many = SmplOptions {
+        num_betas: Some(301),
+        ..Default::default()
+    };
     let e = err_of(load_smpl(&p, &too_many));
     assert!(e.contains("301") && e.contains("300"), "{e}");
 }
@@ -153,16 +179,27 @@ fn pickles_of_every_flavour_load_like_the_npz() {
     let dir = tempfile::tempdir().unwrap();
     let a = smpl_arrays(10);
     let from_npz = load(&npz_file(dir.path(), "m.npz", &a)).unwrap();
-    for fl in [Flavour::Py2, Flavour::Py3Proto2, Flavour::Py3Proto3, Flavour::Py3Proto4] {
+    for fl in [
+        Flavour::Py2,
+        Flavour::Py3Proto2,
+        Flavour::Py3Proto3,
+        Flavour::Py3Proto4,
+    ] {
         let p = dir.path().join(format!("m_{fl:?}.pkl"));
         std::fs::write(&p, smpl_pickle(&a, fl)).unwrap();
         let m = load(&p).unwrap_or_else(|e| panic!("{fl:?}: {e}"));
         assert_eq!(m.template, from_npz.template, "{fl:?}");
         assert_eq!(m.faces, from_npz.faces, "{fl:?}");
         assert_eq!(m.shape_dirs, from_npz.shape_dirs, "{fl:?}");
-        assert_eq!(m.rigs[0].joint_template, from_npz.rigs[0].joint_template, "{fl:?}");
+        assert_eq!(
+            m.rigs[0].joint_template, from_npz.rigs[0].joint_template,
+            "{fl:?}"
+        );
         assert_eq!(m.rigs[0].parents, from_npz.rigs[0].parents, "{fl:?}");
-        assert_eq!(m.rigs[0].skin.weights, from_npz.rigs[0].skin.weights, "{fl:?}");
+        assert_eq!(
+            m.rigs[0].skin.weights, from_npz.rigs[0].skin.weights,
+            "{fl:?}"
+        );
         assert_poses_like_reference(&m, &a, 5, 10);
     }
 }
@@ -206,14 +243,27 @@ fn malicious_pickles_are_refused_and_never_run() {
         (2, "os", "system", cmd.clone()),
         (2, "posix", "system", cmd.clone()),
         (3, "subprocess", "call", cmd.clone()),
-        (4, "builtins", "eval", format!("__import__('os').system('{cmd}')")),
-        (2, "__builtin__", "exec", format!("import os; os.system('{cmd}')")),
+        (
+            4,
+            "builtins",
+            "eval",
+            format!("__import__('os').system('{cmd}')"),
+        ),
+        (
+            2,
+            "__builtin__",
+            "exec",
+            format!("import os; os.system('{cmd}')"),
+        ),
     ];
     for (proto, module, name, arg) in cases {
         let p = dir.path().join(format!("evil_{module}_{name}.pkl"));
         std::fs::write(&p, call_pickle(proto, module, name, &arg)).unwrap();
         let e = load_err(&p);
-        assert!(e.contains(&format!("{module}.{name}")), "error does not name the callable: {e}");
+        assert!(
+            e.contains(&format!("{module}.{name}")),
+            "error does not name the callable: {e}"
+        );
         assert!(e.contains("refus"), "{e}");
     }
     // A malicious call hidden inside an otherwise valid SMPL dict.
@@ -252,7 +302,10 @@ fn pickle_failure_paths_have_clear_errors() {
     assert!(e.contains("v_template") && e.contains("not finite"), "{e}");
     // Wrong shape: weights V x 23.
     let mut b = a.clone();
-    b.weights = NdArray { shape: vec![NV, 23], data: vec![1.0 / 23.0; NV * 23] };
+    b.weights = NdArray {
+        shape: vec![NV, 23],
+        data: vec![1.0 / 23.0; NV * 23],
+    };
     let p = dir.path().join("shape.pkl");
     std::fs::write(&p, smpl_pickle(&b, Flavour::Py3Proto4)).unwrap();
     let e = load_err(&p);
@@ -263,18 +316,58 @@ fn pickle_failure_paths_have_clear_errors() {
     load_err(&p);
     // A dict missing an entry lists what it has.
     let mut pk = common::Pkl::new(Flavour::Py3Proto3);
-    pk.op(b'}').op(b'(').text("v_template").ndarray(&a.v_template, false).op(b'u');
+    pk.op(b'}')
+        .op(b'(')
+        .text("v_template")
+        .ndarray(&a.v_template, false)
+        .op(b'u');
     let p = dir.path().join("missing.pkl");
     std::fs::write(&p, pk.finish()).unwrap();
     let e = load_err(&p);
-    assert!(e.contains("'shapedirs' is missing") && e.contains("v_template"), "{e}");
+    assert!(
+        e.contains("'shapedirs' is missing") && e.contains("v_template"),
+        "{e}"
+    );
     // An object array (dtype 'O', rawdata a list) is refused.
     let mut pk = common::Pkl::new(Flavour::Py3Proto3);
     pk.op(b'}').op(b'(').text("v_template");
-    pk.global("numpy.core.multiarray", "_reconstruct").global("numpy", "ndarray").int(0).op(0x85).bytes(b"b").op(0x87).op(b'R');
-    pk.op(b'(').int(1).int(2).op(0x85).global("numpy", "dtype").text("O8").op(0x89).op(0x88).op(0x87).op(b'R');
-    pk.op(b'(').int(3).text("|").op(b'N').op(b'N').op(b'N').int(-1).int(-1).int(63).op(b't').op(b'b');
-    pk.op(0x89).op(b']').op(b'(').op(b'N').op(b'N').op(b'e').op(b't').op(b'b').op(b'u');
+    pk.global("numpy.core.multiarray", "_reconstruct")
+        .global("numpy", "ndarray")
+        .int(0)
+        .op(0x85)
+        .bytes(b"b")
+        .op(0x87)
+        .op(b'R');
+    pk.op(b'(')
+        .int(1)
+        .int(2)
+        .op(0x85)
+        .global("numpy", "dtype")
+        .text("O8")
+        .op(0x89)
+        .op(0x88)
+        .op(0x87)
+        .op(b'R');
+    pk.op(b'(')
+        .int(3)
+        .text("|")
+        .op(b'N')
+        .op(b'N')
+        .op(b'N')
+        .int(-1)
+        .int(-1)
+        .int(63)
+        .op(b't')
+        .op(b'b');
+    pk.op(0x89)
+        .op(b']')
+        .op(b'(')
+        .op(b'N')
+        .op(b'N')
+        .op(b'e')
+        .op(b't')
+        .op(b'b')
+        .op(b'u');
     let p = dir.path().join("object.pkl");
     std::fs::write(&p, pk.finish()).unwrap();
     let e = load_err(&p);
@@ -300,7 +393,12 @@ fn npz_failure_paths_have_clear_errors() {
         write_npz(&p, &smpl_entries(&b));
         load_err(&p)
     };
-    let e = with("shape.npz", &|b| b.v_template = NdArray { shape: vec![NV * 3 / 2, 2], data: b.v_template.data.clone() });
+    let e = with("shape.npz", &|b| {
+        b.v_template = NdArray {
+            shape: vec![NV * 3 / 2, 2],
+            data: b.v_template.data.clone(),
+        }
+    });
     assert!(e.contains("v_template") && e.contains("shape"), "{e}");
     let e = with("nan.npz", &|b| b.shapedirs.data[5] = f64::NAN);
     assert!(e.contains("shapedirs") && e.contains("not finite"), "{e}");
@@ -318,7 +416,10 @@ fn npz_failure_paths_have_clear_errors() {
     let e = with("tree.npz", &|b| b.kintree_table.data[4] = 6.0);
     assert!(e.contains("kintree_table") && e.contains("joint 4"), "{e}");
     let e = with("joints.npz", &|b| {
-        b.kintree_table = NdArray { shape: vec![2, 23], data: (0..46).map(|i| (i % 23) as f64).collect() }
+        b.kintree_table = NdArray {
+            shape: vec![2, 23],
+            data: (0..46).map(|i| (i % 23) as f64).collect(),
+        }
     });
     assert!(e.contains("24"), "{e}");
     // Missing array.
@@ -362,7 +463,14 @@ fn smpl_uv_obj_gives_per_corner_uvs() {
     let p = npz_file(dir.path(), "m.npz", &a);
     let obj = dir.path().join("smpl_uv.obj");
     std::fs::write(&obj, synth::uv_obj_text(&a)).unwrap();
-    let m = load_smpl(&p, &SmplOptions { uv_obj: Some(obj.clone()), num_betas: None }).unwrap();
+    let m = load_smpl(
+        &p,
+        &SmplOptions {
+            uv_obj: Some(obj.clone()),
+            num_betas: None,
+        },
+    )
+    .unwrap();
     let uv = m.uv.as_ref().unwrap();
     assert_eq!(uv.face_uvs.len(), NF);
     assert_eq!(uv.coords.len(), NV);
@@ -387,13 +495,23 @@ fn smpl_uv_obj_gives_per_corner_uvs() {
     let bad = |name: &str, text: String| -> String {
         let o = dir.path().join(name);
         std::fs::write(&o, text).unwrap();
-        let e = err_of(load_smpl(&p, &SmplOptions { uv_obj: Some(o.clone()), num_betas: None }));
+        let e = err_of(load_smpl(
+            &p,
+            &SmplOptions {
+                uv_obj: Some(o.clone()),
+                num_betas: None,
+            },
+        ));
         assert!(e.contains(&o.display().to_string()), "{e}");
         e
     };
     let good = synth::uv_obj_text(&a);
     assert!(bad("range.obj", good.replacen("vt 0.", "vt 1.5", 1)).contains("outside [0, 1]"));
-    let fewer: String = good.lines().filter(|l| !l.starts_with("f ") || !l.contains(" 7/7 ")).map(|l| format!("{l}\n")).collect();
+    let fewer: String = good
+        .lines()
+        .filter(|l| !l.starts_with("f ") || !l.contains(" 7/7 "))
+        .map(|l| format!("{l}\n"))
+        .collect();
     assert!(bad("fewer.obj", fewer).contains("faces"));
     // Faces in another order than the model's.
     let mut lines: Vec<&str> = good.lines().collect();
@@ -403,14 +521,26 @@ fn smpl_uv_obj_gives_per_corner_uvs() {
     let novt: String = good
         .lines()
         .map(|l| match l.strip_prefix("f ") {
-            Some(r) => format!("f {}\n", r.split(' ').map(|c| c.split('/').next().unwrap()).collect::<Vec<_>>().join(" ")),
+            Some(r) => format!(
+                "f {}\n",
+                r.split(' ')
+                    .map(|c| c.split('/').next().unwrap())
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            ),
             None => format!("{l}\n"),
         })
         .collect();
     assert!(bad("novt.obj", novt).contains("without UV"));
     bad("garbage.obj", "f 1/1 2/2 999/999\n".into());
     let missing = dir.path().join("none.obj");
-    let e = err_of(load_smpl(&p, &SmplOptions { uv_obj: Some(missing.clone()), num_betas: None }));
+    let e = err_of(load_smpl(
+        &p,
+        &SmplOptions {
+            uv_obj: Some(missing.clone()),
+            num_betas: None,
+        },
+    ));
     assert!(e.contains(&missing.display().to_string()));
 }
 

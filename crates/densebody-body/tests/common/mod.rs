@@ -25,7 +25,12 @@ pub fn npy_bytes(a: &NdArray, store: Store) -> Vec<u8> {
     let mut out = Vec::new();
     macro_rules! put {
         ($t:ty) => {{
-            let mut w = npyz::WriteOptions::<$t>::new().default_dtype().shape(&shape).writer(&mut out).begin_nd().unwrap();
+            let mut w = npyz::WriteOptions::<$t>::new()
+                .default_dtype()
+                .shape(&shape)
+                .writer(&mut out)
+                .begin_nd()
+                .unwrap();
             w.extend(a.data.iter().map(|&x| x as $t)).unwrap();
             w.finish().unwrap();
         }};
@@ -42,9 +47,16 @@ pub fn npy_bytes(a: &NdArray, store: Store) -> Vec<u8> {
 /// Writes `entries` as an .npz file, plus `raw` entries given as ready .npy bytes.
 pub fn write_npz_raw(path: &Path, entries: &[(&str, &NdArray, Store)], raw: &[(&str, Vec<u8>)]) {
     let mut zw = npyz::zip::ZipWriter::new(std::fs::File::create(path).unwrap());
-    let all = entries.iter().map(|(n, a, s)| (n.to_string(), npy_bytes(a, *s))).chain(raw.iter().map(|(n, b)| (n.to_string(), b.clone())));
+    let all = entries
+        .iter()
+        .map(|(n, a, s)| (n.to_string(), npy_bytes(a, *s)))
+        .chain(raw.iter().map(|(n, b)| (n.to_string(), b.clone())));
     for (name, bytes) in all {
-        zw.start_file(format!("{name}.npy"), npyz::zip::write::FileOptions::default()).unwrap();
+        zw.start_file(
+            format!("{name}.npy"),
+            npyz::zip::write::FileOptions::default(),
+        )
+        .unwrap();
         zw.write_all(&bytes).unwrap();
     }
     zw.finish().unwrap();
@@ -58,7 +70,11 @@ pub fn write_npz(path: &Path, entries: &[(&str, &NdArray, Store)]) {
 /// A .npy file header (version 1.0) for `descr` and `shape`.
 pub fn npy_header(descr: &str, shape: &[usize]) -> Vec<u8> {
     let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
-    let shape_s = if dims.len() == 1 { format!("({},)", dims[0]) } else { format!("({})", dims.join(", ")) };
+    let shape_s = if dims.len() == 1 {
+        format!("({},)", dims[0])
+    } else {
+        format!("({})", dims.join(", "))
+    };
     let mut dict = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape_s}, }}");
     while (10 + dict.len() + 1) % 64 != 0 {
         dict.push(' ');
@@ -113,7 +129,11 @@ impl Pkl {
             Flavour::Py3Proto3 => 3,
             Flavour::Py3Proto4 => 4,
         };
-        Pkl { b: vec![0x80, proto], fl, memo: 0 }
+        Pkl {
+            b: vec![0x80, proto],
+            fl,
+            memo: 0,
+        }
     }
     pub fn op(&mut self, o: u8) -> &mut Self {
         self.b.push(o);
@@ -204,11 +224,31 @@ impl Pkl {
         }
         self.op(b't').memoize();
         self.global("numpy", "dtype");
-        self.text(if int { "i8" } else { "f8" }).op(0x89).op(0x88).op(0x87).memoize().op(b'R').memoize();
-        self.op(b'(').int(3).text("<").op(b'N').op(b'N').op(b'N').int(-1).int(-1).int(0).op(b't').memoize().op(b'b');
+        self.text(if int { "i8" } else { "f8" })
+            .op(0x89)
+            .op(0x88)
+            .op(0x87)
+            .memoize()
+            .op(b'R')
+            .memoize();
+        self.op(b'(')
+            .int(3)
+            .text("<")
+            .op(b'N')
+            .op(b'N')
+            .op(b'N')
+            .int(-1)
+            .int(-1)
+            .int(0)
+            .op(b't')
+            .memoize()
+            .op(b'b');
         self.op(0x89);
         let raw: Vec<u8> = if int {
-            a.data.iter().flat_map(|&x| (x as i64).to_le_bytes()).collect()
+            a.data
+                .iter()
+                .flat_map(|&x| (x as i64).to_le_bytes())
+                .collect()
         } else {
             a.data.iter().flat_map(|&x| x.to_le_bytes()).collect()
         };
@@ -238,19 +278,52 @@ impl Pkl {
             }
             indptr.push(data.len() as f64);
         }
-        let module = if self.fl == Flavour::Py2 { "copy_reg" } else { "copyreg" };
+        let module = if self.fl == Flavour::Py2 {
+            "copy_reg"
+        } else {
+            "copyreg"
+        };
         self.global(module, "_reconstructor");
         self.op(b'(').global("scipy.sparse.csc", "csc_matrix");
-        self.global(if self.fl == Flavour::Py2 { "__builtin__" } else { "builtins" }, "object");
+        self.global(
+            if self.fl == Flavour::Py2 {
+                "__builtin__"
+            } else {
+                "builtins"
+            },
+            "object",
+        );
         self.op(b'N').op(b't').memoize().op(b'R').memoize();
         self.op(b'}').memoize().op(b'(');
-        self.text("_shape").int(rows as i64).int(cols as i64).op(0x86).memoize();
+        self.text("_shape")
+            .int(rows as i64)
+            .int(cols as i64)
+            .op(0x86)
+            .memoize();
         self.text("maxprint").int(50);
-        self.text("indices").ndarray(&NdArray { shape: vec![indices.len()], data: indices }, true);
-        self.text("indptr").ndarray(&NdArray { shape: vec![indptr.len()], data: indptr }, true);
+        self.text("indices").ndarray(
+            &NdArray {
+                shape: vec![indices.len()],
+                data: indices,
+            },
+            true,
+        );
+        self.text("indptr").ndarray(
+            &NdArray {
+                shape: vec![indptr.len()],
+                data: indptr,
+            },
+            true,
+        );
         self.text("format").text("csc");
         let n = data.len();
-        self.text("data").ndarray(&NdArray { shape: vec![n], data }, false);
+        self.text("data").ndarray(
+            &NdArray {
+                shape: vec![n],
+                data,
+            },
+            false,
+        );
         self.op(b'u').op(b'b')
     }
     pub fn finish(&mut self) -> Vec<u8> {

@@ -2,11 +2,15 @@
 //! vertices around each of 24 joints laid out like SMPL's T-pose skeleton, symmetric
 //! under x -> -x. Also shared by the CLI tests (included with `#[path]`).
 #![allow(dead_code)]
+// The reference SMPL math reads best with explicit indices.
+#![allow(clippy::needless_range_loop)]
 
 use densebody_body::pickle::NdArray;
 use densebody_body::smpl::SmplArrays;
 
-pub const PARENTS: [i64; 24] = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21];
+pub const PARENTS: [i64; 24] = [
+    -1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21,
+];
 pub const NJ: usize = 24;
 pub const NV: usize = NJ * 6;
 pub const NF: usize = NJ * 8;
@@ -57,9 +61,25 @@ impl Rng {
 }
 
 /// The six octahedron offsets: +x, -x, +y, -y, +z, -z.
-const OFFS: [[f64; 3]; 6] = [[1., 0., 0.], [-1., 0., 0.], [0., 1., 0.], [0., -1., 0.], [0., 0., 1.], [0., 0., -1.]];
+const OFFS: [[f64; 3]; 6] = [
+    [1., 0., 0.],
+    [-1., 0., 0.],
+    [0., 1., 0.],
+    [0., -1., 0.],
+    [0., 0., 1.],
+    [0., 0., -1.],
+];
 /// Octahedron faces (counter-clockwise seen from outside).
-const OCT: [[u32; 3]; 8] = [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]];
+const OCT: [[u32; 3]; 8] = [
+    [0, 2, 4],
+    [2, 1, 4],
+    [1, 3, 4],
+    [3, 0, 4],
+    [2, 0, 5],
+    [1, 2, 5],
+    [3, 1, 5],
+    [0, 3, 5],
+];
 
 /// A synthetic SMPL model with `k` shape directions.
 pub fn smpl_arrays(k: usize) -> SmplArrays {
@@ -73,7 +93,9 @@ pub fn smpl_arrays(k: usize) -> SmplArrays {
             }
         }
     }
-    let f: Vec<f64> = (0..NJ as u32).flat_map(|j| OCT.iter().flat_map(move |t| t.map(|c| (j * 6 + c) as f64))).collect();
+    let f: Vec<f64> = (0..NJ as u32)
+        .flat_map(|j| OCT.iter().flat_map(move |t| t.map(|c| (j * 6 + c) as f64)))
+        .collect();
     let shapedirs: Vec<f64> = (0..NV * 3 * k).map(|_| 0.01 * rng.next()).collect();
     let posedirs: Vec<f64> = (0..NV * 3 * 207).map(|_| 0.002 * rng.next()).collect();
     let mut jreg = vec![0.0; NJ * NV];
@@ -92,17 +114,42 @@ pub fn smpl_arrays(k: usize) -> SmplArrays {
     }
     let mut kt = vec![0.0; 2 * NJ];
     for j in 0..NJ {
-        kt[j] = if PARENTS[j] < 0 { 4294967295.0 } else { PARENTS[j] as f64 };
+        kt[j] = if PARENTS[j] < 0 {
+            4294967295.0
+        } else {
+            PARENTS[j] as f64
+        };
         kt[NJ + j] = j as f64;
     }
     SmplArrays {
-        v_template: NdArray { shape: vec![NV, 3], data: v },
-        shapedirs: NdArray { shape: vec![NV, 3, k], data: shapedirs },
-        posedirs: Some(NdArray { shape: vec![NV, 3, 207], data: posedirs }),
-        j_regressor: NdArray { shape: vec![NJ, NV], data: jreg },
-        weights: NdArray { shape: vec![NV, NJ], data: weights },
-        kintree_table: NdArray { shape: vec![2, NJ], data: kt },
-        f: NdArray { shape: vec![NF, 3], data: f },
+        v_template: NdArray {
+            shape: vec![NV, 3],
+            data: v,
+        },
+        shapedirs: NdArray {
+            shape: vec![NV, 3, k],
+            data: shapedirs,
+        },
+        posedirs: Some(NdArray {
+            shape: vec![NV, 3, 207],
+            data: posedirs,
+        }),
+        j_regressor: NdArray {
+            shape: vec![NJ, NV],
+            data: jreg,
+        },
+        weights: NdArray {
+            shape: vec![NV, NJ],
+            data: weights,
+        },
+        kintree_table: NdArray {
+            shape: vec![2, NJ],
+            data: kt,
+        },
+        f: NdArray {
+            shape: vec![NF, 3],
+            data: f,
+        },
     }
 }
 
@@ -146,7 +193,12 @@ pub fn rodrigues(aa: [f64; 3]) -> [[f64; 3]; 3] {
 
 /// Straightforward SMPL forward pass on the raw arrays (the reference the crate's
 /// conversion + LBS is checked against). Returns (vertices, joints).
-pub fn reference_smpl(a: &SmplArrays, beta: &[f64], theta: &[[f64; 3]], trans: [f64; 3]) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
+pub fn reference_smpl(
+    a: &SmplArrays,
+    beta: &[f64],
+    theta: &[[f64; 3]],
+    trans: [f64; 3],
+) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
     let nv = a.v_template.shape[0];
     let k = a.shapedirs.shape[2];
     let nj = a.kintree_table.shape[1];
@@ -188,17 +240,33 @@ pub fn reference_smpl(a: &SmplArrays, beta: &[f64], theta: &[[f64; 3]], trans: [
         }
     }
     // World transforms as (R, t).
-    let parents: Vec<Option<usize>> = (0..nj).map(|j| if j == 0 { None } else { Some(a.kintree_table.data[j] as usize) }).collect();
+    let parents: Vec<Option<usize>> = (0..nj)
+        .map(|j| {
+            if j == 0 {
+                None
+            } else {
+                Some(a.kintree_table.data[j] as usize)
+            }
+        })
+        .collect();
     let mut gr = vec![[[0.0; 3]; 3]; nj];
     let mut gt = vec![[0.0; 3]; nj];
     for j in 0..nj {
         match parents[j] {
             None => {
                 gr[j] = rots[j];
-                gt[j] = [jr[j][0] + trans[0], jr[j][1] + trans[1], jr[j][2] + trans[2]];
+                gt[j] = [
+                    jr[j][0] + trans[0],
+                    jr[j][1] + trans[1],
+                    jr[j][2] + trans[2],
+                ];
             }
             Some(p) => {
-                let d = [jr[j][0] - jr[p][0], jr[j][1] - jr[p][1], jr[j][2] - jr[p][2]];
+                let d = [
+                    jr[j][0] - jr[p][0],
+                    jr[j][1] - jr[p][1],
+                    jr[j][2] - jr[p][2],
+                ];
                 let mut r = [[0.0; 3]; 3];
                 let mut t = gt[p];
                 for a2 in 0..3 {
@@ -221,7 +289,11 @@ pub fn reference_smpl(a: &SmplArrays, beta: &[f64], theta: &[[f64; 3]], trans: [
             if w == 0.0 {
                 continue;
             }
-            let rel = [vs[vi][0] - jr[j][0], vs[vi][1] - jr[j][1], vs[vi][2] - jr[j][2]];
+            let rel = [
+                vs[vi][0] - jr[j][0],
+                vs[vi][1] - jr[j][1],
+                vs[vi][2] - jr[j][2],
+            ];
             for a2 in 0..3 {
                 let mut x = gt[j][a2];
                 for b in 0..3 {
