@@ -5,7 +5,9 @@ use std::sync::Mutex;
 
 use anyhow::Context;
 use densebody_cli::batch::{self, BatchItem, ItemInfo, ReportEntry, RunOptions, Shard, Status};
-use densebody_cli::pipeline::{output_format, Pipeline, PipelineOptions, ReconstructOptions};
+use densebody_cli::pipeline::{
+    output_format, OutputFile, Pipeline, PipelineOptions, ReconstructOptions,
+};
 use densebody_cli::{bad_input, exit, CliError};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
@@ -124,8 +126,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let pipeline = pipeline
             .as_ref()
             .context("internal error: pipeline not loaded")?;
+        let files: Vec<OutputFile> = temps
+            .iter()
+            .zip(&item.outputs)
+            .map(|(t, o)| OutputFile {
+                write_to: t.clone(),
+                name: o.clone(),
+            })
+            .collect();
         let outcome =
-            pipeline.reconstruct_file(&item.input, &args.reconstruct, None, temps, None)?;
+            pipeline.reconstruct_file(&item.input, &args.reconstruct, None, &files, None)?;
         Ok(ItemInfo {
             fit_residual_mm: Some(outcome.fit_residual_mm),
             warnings: outcome.warnings,

@@ -2,9 +2,11 @@
 
 use std::path::PathBuf;
 
-use densebody_cli::batch::{remove_stale_temps, temp_path};
+use densebody_cli::batch::remove_stale_temps;
 use densebody_cli::photo::load_photo;
-use densebody_cli::pipeline::{output_format, Pipeline, PipelineOptions, ReconstructOptions};
+use densebody_cli::pipeline::{
+    output_format, OutputFile, Pipeline, PipelineOptions, ReconstructOptions,
+};
 use densebody_cli::{bad_input, exit, CliError};
 
 const EXAMPLE: &str = "Examples:
@@ -118,7 +120,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         remove_stale_temps(p)?;
     }
-    let temps: Vec<PathBuf> = outputs.iter().map(|p| temp_path(p)).collect();
+    let temps: Vec<OutputFile> = outputs.iter().map(|p| OutputFile::via_temp(p)).collect();
     let result = pipeline.reconstruct(
         &photo,
         &args.reconstruct,
@@ -129,12 +131,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let outcome = match result {
         Ok(o) => o,
         Err(e) => {
-            temps.iter().for_each(|t| drop(std::fs::remove_file(t)));
+            temps
+                .iter()
+                .for_each(|t| drop(std::fs::remove_file(&t.write_to)));
             return Err(e);
         }
     };
     progress(0.95, "writing outputs");
-    for (t, p) in temps.iter().zip(outputs) {
+    for o in &temps {
+        let (t, p) = (&o.write_to, &o.name);
         std::fs::rename(t, p).map_err(|e| {
             anyhow::anyhow!("cannot rename {} to {}: {e}", t.display(), p.display())
         })?;

@@ -42,8 +42,9 @@ pub struct ReconstructOptions {
     /// Skeleton of the exported avatar: mixamo, game-engine, cmu or full.
     #[arg(long, default_value = "full")]
     pub rig: String,
-    /// Rest pose of the exported skeleton: fitted (the photo's pose), a (A-pose) or t (T-pose).
-    #[arg(long, default_value = "fitted")]
+    /// Bind pose of the exported skin: a (the model's A-pose), t (T-pose) or fitted
+    /// (the photo's pose). With a and t the photo's pose is the skeleton's pose.
+    #[arg(long, default_value = "a")]
     pub rest_pose: String,
     /// Export the shape basis as blend shapes (shape keys).
     #[arg(long)]
@@ -112,7 +113,7 @@ pub struct Pipeline {
     model: &'static BodyModel,
     fit_model: densebody_fit::FitModel<'static>,
     mapper: densebody_uvmap::UvMapper,
-    net: densebody_net::InferNet,
+    predictor: Predictor,
     resolution: u32,
     weights_path: PathBuf,
     /// Bounds on input photos.
@@ -127,6 +128,14 @@ impl Pipeline {
             None => densebody_body::default_model()
                 .context("the embedded body model cannot be loaded")?,
         };
+        // The model lives for the whole process; leaking it lets the prepared fitting
+        // model borrow it without a self-referential struct.
+        let model: &'static BodyModel = Box::leak(Box::new(model));
+        let fit_model = densebody_fit::FitModel::new(model)
+            .map_err(|e| bad_input(format!("body model {}: {e}", model.name)))?;
+        if std::env::var("DENSEBODY_TEST_PREDICTOR").is_ok_and(|v| v == "template") {
+            return Self::with_template_predictor(model, fit_model);
+        }
         let weights_path = match &opts.weights {
             Some(p) => p.clone(),
             None => default_weights().map_err(|tried| {
@@ -145,9 +154,6 @@ impl Pipeline {
         }
         let net = densebody_net::DenseBodyNet::load(&weights_path).map_err(bad_input)?;
         let resolution = net.cfg.resolution;
-        // The model lives for the whole process; leaking it lets the prepared fitting
-        // model borrow it without a self-referential struct.
-        let model: &'static BodyModel = Box::leak(Box::new(model));
         let mapper = densebody_uvmap::UvMapper::for_model(model, resolution).map_err(|e| {
             bad_input(format!(
                 "network weights {} do not fit body model {}: {e}",
@@ -155,16 +161,59 @@ impl Pipeline {
                 model.name
             ))
         })?;
-        let fit_model = densebody_fit::FitModel::new(model)
-            .map_err(|e| bad_input(format!("body model {}: {e}", model.name)))?;
+        check_layout(&weights_path, mapper.layout_id())?;
         let resolution = u32::try_from(resolution).context("network resolution out of range")?;
         Ok(Pipeline {
             model,
             fit_model,
             mapper,
-            net: net.to_inference(),
+            predictor: Predictor::Net(net.to_inference()),
             resolution,
             weights_path,
+            limits: PhotoLimits::default(),
+        })
+    }
+
+    /// Test-only predictor (DENSEBODY_TEST_PREDICTOR=template): every photo "shows"
+    /// the model's rest template standing in the middle of the crop. It exercises
+    /// framing, re-sampling, fitting and export without trained weights.
+    fn with_template_predictor(
+        model: &'static BodyModel,
+        fit_model: densebody_fit::FitModel<'static>,
+    ) -> anyhow::Result<Pipeline> {
+        let resolution = 128;
+        let mapper = densebody_uvmap::UvMapper::for_model(model, resolution)?;
+        let (lo, hi) = model
+            .template
+            .iter()
+            .fold(([f32::MAX; 3], [f32::MIN; 3]), |(lo, hi), v| {
+                (
+                    std::array::from_fn(|i| lo[i].min(v[i])),
+                    std::array::from_fn(|i| hi[i].max(v[i])),
+                )
+            });
+        let centre: [f32; 3] = std::array::from_fn(|i| 0.5 * (lo[i] + hi[i]));
+        let scale = 1.6 / (hi[1] - lo[1]).max(1e-6);
+        // Model frame (y up, facing +z) to map frame (y down, z away): 180 deg about x.
+        let values: Vec<[f32; 3]> = model
+            .template
+            .iter()
+            .map(|v| {
+                [
+                    (v[0] - centre[0]) * scale,
+                    -(v[1] - centre[1]) * scale,
+                    -(v[2] - centre[2]) * scale,
+                ]
+            })
+            .collect();
+        let map = mapper.render(&values)?;
+        Ok(Pipeline {
+            model,
+            fit_model,
+            mapper,
+            predictor: Predictor::Template(map),
+            resolution: resolution as u32,
+            weights_path: PathBuf::from("test-template-predictor"),
             limits: PhotoLimits::default(),
         })
     }
@@ -181,10 +230,13 @@ impl Pipeline {
 
     /// One network pass: crop pixels in, position map (R x R x 3, HWC) out.
     pub fn predict(&self, crop: &RgbImage) -> anyhow::Result<Vec<f32>> {
+        let net = match &self.predictor {
+            Predictor::Net(net) => net,
+            Predictor::Template(map) => return Ok(map.clone()),
+        };
         let r = self.resolution as usize;
-        let input = net_input(crop);
-        let x = densebody_net::Tensor::from_vec(1, r, r, 3, input)?;
-        let y = self.net.run(&x).with_context(|| {
+        let x = densebody_net::Tensor::from_vec(1, r, r, 3, net_input(crop))?;
+        let y = net.run(&x).with_context(|| {
             format!(
                 "network inference with {} failed",
                 self.weights_path.display()
@@ -218,21 +270,21 @@ impl Pipeline {
         path: &Path,
         opts: &ReconstructOptions,
         bbox: Option<[f64; 4]>,
-        outputs: &[PathBuf],
+        outputs: &[OutputFile],
         preview: Option<&Path>,
     ) -> anyhow::Result<Outcome> {
         let photo = load_photo(path, &self.limits).map_err(bad_input)?;
         self.reconstruct(&photo, opts, bbox, outputs, preview)
     }
 
-    /// Frames, predicts, fits and writes each `(path, format)` of `outputs` (the paths
-    /// are written directly: callers pass temp names and rename).
+    /// Frames, predicts, fits and writes each of `outputs` to its `write_to` path
+    /// (callers pass temp names and rename them on success).
     pub fn reconstruct(
         &self,
         photo: &Photo,
         opts: &ReconstructOptions,
         bbox: Option<[f64; 4]>,
-        outputs: &[PathBuf],
+        outputs: &[OutputFile],
         preview: Option<&Path>,
     ) -> anyhow::Result<Outcome> {
         let name = photo.path.display().to_string();
@@ -304,8 +356,9 @@ impl Pipeline {
                 .file_name()
                 .map(|n| n.to_string_lossy().into_owned()),
         };
-        for path in outputs {
-            crate::pipeline_export::write(&ctx, path)?;
+        for o in outputs {
+            crate::pipeline_export::write(&ctx, &o.write_to)
+                .with_context(|| format!("cannot write {}", o.name.display()))?;
         }
         if let Some(p) = preview {
             crate::photo_preview::write_preview(p, &photo.rgb, self.model, &fit, &framed.crop)?;
@@ -316,6 +369,56 @@ impl Pipeline {
             fit_residual_mm: residual,
             warnings,
         })
+    }
+}
+
+/// One output of a reconstruction: written to `write_to` (a temp name), reported
+/// as `name` (the final name).
+#[derive(Debug, Clone)]
+pub struct OutputFile {
+    pub write_to: PathBuf,
+    pub name: PathBuf,
+}
+
+impl OutputFile {
+    /// `name` written through its temp name ([`crate::batch::temp_path`]).
+    pub fn via_temp(name: &Path) -> OutputFile {
+        OutputFile {
+            write_to: crate::batch::temp_path(name),
+            name: name.to_path_buf(),
+        }
+    }
+}
+
+/// What turns a crop into a map.
+enum Predictor {
+    Net(densebody_net::InferNet),
+    /// Test-only, see [`Pipeline::with_template_predictor`].
+    Template(Vec<f32>),
+}
+
+/// Refuses weights trained on another UV layout than the model's (metadata key
+/// `uv_layout`; weights without it predate the key and are taken as they are).
+fn check_layout(weights: &Path, layout: &str) -> anyhow::Result<()> {
+    let bytes = std::fs::read(weights).map_err(|e| {
+        bad_input(format!(
+            "cannot read network weights {}: {e}",
+            weights.display()
+        ))
+    })?;
+    let meta = safetensors::SafeTensors::read_metadata(&bytes)
+        .map_err(|e| bad_input(format!("network weights {}: {e}", weights.display())))?
+        .1;
+    let trained = meta
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get("uv_layout").cloned());
+    match trained {
+        Some(l) if l != layout => Err(bad_input(format!(
+            "network weights {} were trained for UV layout {l:?}, the body model uses {layout:?}",
+            weights.display()
+        ))),
+        _ => Ok(()),
     }
 }
 

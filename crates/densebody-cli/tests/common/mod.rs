@@ -27,9 +27,17 @@ impl Run {
 
     /// Asserts the exit code and that stderr contains each of `parts`.
     pub fn expect(&self, code: i32, parts: &[&str]) -> &Run {
-        assert_eq!(self.code, code, "exit code; stderr:\n{}\nstdout:\n{}", self.stderr, self.stdout);
+        assert_eq!(
+            self.code, code,
+            "exit code; stderr:\n{}\nstdout:\n{}",
+            self.stderr, self.stdout
+        );
         for p in parts {
-            assert!(self.stderr.contains(p), "stderr lacks {p:?}:\n{}", self.stderr);
+            assert!(
+                self.stderr.contains(p),
+                "stderr lacks {p:?}:\n{}",
+                self.stderr
+            );
         }
         assert!(!self.stderr.contains("panicked"), "panic:\n{}", self.stderr);
         self
@@ -43,7 +51,10 @@ pub fn run(args: &[&str]) -> Run {
 
 pub fn run_env(args: &[&str], env: &[(&str, &str)]) -> Run {
     let mut c = Command::new(BIN);
-    c.args(args).env_remove("DENSEBODY_WEIGHTS").env_remove("DENSEBODY_TEST_SLOW_MS").env("RUST_LOG", "warn");
+    c.args(args)
+        .env_remove("DENSEBODY_WEIGHTS")
+        .env_remove("DENSEBODY_TEST_SLOW_MS")
+        .env("RUST_LOG", "warn");
     for (k, v) in env {
         c.env(k, v);
     }
@@ -68,14 +79,20 @@ pub fn figure(w: u32, h: u32) -> RgbImage {
 
 pub fn png_bytes(img: &DynamicImage) -> Vec<u8> {
     let mut out = Vec::new();
-    img.write_to(&mut Cursor::new(&mut out), ImageFormat::Png).unwrap();
+    img.write_to(&mut Cursor::new(&mut out), ImageFormat::Png)
+        .unwrap();
     out
 }
 
 pub fn jpeg_bytes(img: &RgbImage) -> Vec<u8> {
     let mut out = Vec::new();
     image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90)
-        .write_image(img.as_raw(), img.width(), img.height(), image::ExtendedColorType::Rgb8)
+        .write_image(
+            img.as_raw(),
+            img.width(),
+            img.height(),
+            image::ExtendedColorType::Rgb8,
+        )
         .unwrap();
     out
 }
@@ -89,7 +106,11 @@ pub fn png_bomb(w: u32, h: u32) -> Vec<u8> {
     for &b in &png[12..29] {
         c ^= u32::from(b);
         for _ in 0..8 {
-            c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
+            c = if c & 1 != 0 {
+                0xedb8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
         }
     }
     png[29..33].copy_from_slice(&(!c).to_be_bytes());
@@ -101,13 +122,20 @@ pub fn files_under(dir: &Path) -> Vec<String> {
     let mut out = Vec::new();
     let mut stack = vec![dir.to_path_buf()];
     while let Some(d) = stack.pop() {
-        let Ok(rd) = std::fs::read_dir(&d) else { continue };
+        let Ok(rd) = std::fs::read_dir(&d) else {
+            continue;
+        };
         for e in rd {
             let p = e.unwrap().path();
             if p.is_dir() {
                 stack.push(p);
             } else {
-                out.push(p.strip_prefix(dir).unwrap().to_string_lossy().replace('\\', "/"));
+                out.push(
+                    p.strip_prefix(dir)
+                        .unwrap()
+                        .to_string_lossy()
+                        .replace('\\', "/"),
+                );
             }
         }
     }
@@ -126,11 +154,85 @@ pub fn write(path: &Path, bytes: &[u8]) -> PathBuf {
 /// Random-initialised network weights at a small resolution: the pipeline runs end
 /// to end on them (the avatar is meaningless, the mechanics are real).
 pub fn random_weights(path: &Path, resolution: usize) {
-    let net = densebody_net::DenseBodyNet::new(densebody_net::NetConfig { resolution, ..Default::default() }, 7).unwrap();
+    let net = densebody_net::DenseBodyNet::new(
+        densebody_net::NetConfig {
+            resolution,
+            ..Default::default()
+        },
+        7,
+    )
+    .unwrap();
     net.save(path).unwrap();
 }
 
 /// Whether tests needing external tools must run (CI) or may skip.
 pub fn ci() -> bool {
     std::env::var("CI").is_ok_and(|v| v == "true")
+}
+
+/// The test-only predictor that "sees" the rest template in every photo.
+pub const TEMPLATE: (&str, &str) = ("DENSEBODY_TEST_PREDICTOR", "template");
+
+/// Runs the Khronos glTF-Validator on `file` (tools/validators). Ok(false) means the
+/// tool is not installed (allowed only outside CI).
+pub fn gltf_validate(file: &Path) -> Result<bool, String> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let script = root.join("tools/validators/validate_gltf.mjs");
+    if !root
+        .join("tools/validators/node_modules/gltf-validator")
+        .is_dir()
+    {
+        if ci() {
+            return Err("CI=true but tools/validators/node_modules is missing: run tools/setup-validators.sh".into());
+        }
+        return Ok(false);
+    }
+    let o = Command::new("node")
+        .arg(&script)
+        .arg(file)
+        .output()
+        .map_err(|e| format!("cannot run node: {e}"))?;
+    if o.status.success() {
+        Ok(true)
+    } else {
+        Err(format!(
+            "{}: glTF validator failed:\n{}",
+            file.display(),
+            String::from_utf8_lossy(&o.stdout)
+        ))
+    }
+}
+
+/// A folder of good photos (some in sub-folders) and corrupt ones.
+pub fn photo_folder(dir: &Path, good: usize) -> (Vec<String>, Vec<String>) {
+    let mut goods = Vec::new();
+    for i in 0..good {
+        let rel = if i % 3 == 0 {
+            format!("sub/g{i:02}.jpg")
+        } else {
+            format!("g{i:02}.png")
+        };
+        let img = figure(64 + 8 * i as u32, 96);
+        let bytes = if rel.ends_with(".jpg") {
+            jpeg_bytes(&img)
+        } else {
+            png_bytes(&DynamicImage::ImageRgb8(img))
+        };
+        write(&dir.join(&rel), &bytes);
+        goods.push(rel);
+    }
+    let full = jpeg_bytes(&figure(64, 96));
+    let bads = vec![
+        ("bad/empty.jpg", Vec::new()),
+        ("bad/text.JPG", b"plain text, not a photo".to_vec()),
+        ("bad/cut.jpg", full[..full.len() / 2].to_vec()),
+        ("bomb.png", png_bomb(30_000, 30_000)),
+    ];
+    let mut badn = Vec::new();
+    for (rel, bytes) in bads {
+        write(&dir.join(rel), &bytes);
+        badn.push(rel.to_string());
+    }
+    write(&dir.join("notes.txt"), b"ignored: not an image extension");
+    (goods, badn)
 }

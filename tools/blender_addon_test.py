@@ -1,0 +1,141 @@
+#!/usr/bin/env python3
+"""Headless test of the Blender add-on with the real densebody binary.
+
+    tools/.venv-bpy/bin/python tools/blender_addon_test.py --zip ADDON.zip \
+        --photo PHOTO.jpg --densebody target/release/densebody --workdir DIR [--bvh F.bvh]
+
+Installs the add-on zip into a throw-away Blender user folder, runs
+import_scene.densebody_photo on the photo and checks the armature (named after
+the photo, selected), the mesh, its vertex groups and shape keys; then the error
+path (a text file named .jpg), Pose from Photo on a CMU-named armature, and
+Animate from BVH when --bvh is given. Prints a JSON summary; exit 0 = all passed.
+"""
+
+import argparse
+import json
+import os
+import sys
+
+ap = argparse.ArgumentParser()
+ap.add_argument("--zip", required=True)
+ap.add_argument("--photo", required=True)
+ap.add_argument("--densebody", required=True)
+ap.add_argument("--workdir", required=True)
+ap.add_argument("--bvh")
+args = ap.parse_args()
+
+# Blender reads these when bpy is imported: keep the user's own folders out of it.
+os.environ["BLENDER_USER_RESOURCES"] = os.path.join(args.workdir, "blender-user")
+os.environ["BLENDER_USER_CONFIG"] = os.path.join(args.workdir, "blender-user", "config")
+os.environ["BLENDER_USER_SCRIPTS"] = os.path.join(args.workdir, "blender-user", "scripts")
+os.environ["BLENDER_USER_EXTENSIONS"] = os.path.join(args.workdir, "blender-user", "extensions")
+
+import bpy  # noqa: E402
+
+summary = {"checks": [], "failures": []}
+
+
+def check(name, ok, detail=""):
+    summary["checks"].append(name)
+    if not ok:
+        summary["failures"].append(f"{name}: {detail}")
+        print(f"FAIL {name}: {detail}", file=sys.stderr)
+
+
+bpy.ops.wm.read_factory_settings(use_empty=True)
+
+# Install: as an extension (Blender 4.2+), else as a legacy add-on.
+module = None
+try:
+    bpy.ops.extensions.package_install_files(filepath=args.zip, repo="user_default", enable_on_install=True)
+    module = "bl_ext.user_default.densebody_importer"
+    summary["installed_as"] = "extension"
+except Exception as e:  # noqa: BLE001
+    summary["extension_install_error"] = str(e)
+if module is None or module not in bpy.context.preferences.addons:
+    bpy.ops.preferences.addon_install(filepath=args.zip, overwrite=True)
+    bpy.ops.preferences.addon_enable(module="densebody_importer")
+    module = "densebody_importer"
+    summary["installed_as"] = "legacy add-on"
+check("add-on enabled", module in bpy.context.preferences.addons, module)
+check("operator registered", hasattr(bpy.ops.import_scene, "densebody_photo"))
+bpy.context.preferences.addons[module].preferences.densebody_path = os.path.abspath(args.densebody)
+
+# 1. Import a photo: mixamo rig with shape keys.
+name = os.path.splitext(os.path.basename(args.photo))[0]
+res = bpy.ops.import_scene.densebody_photo(filepath=os.path.abspath(args.photo), rig="mixamo", shape_keys=True)
+check("import finished", res == {"FINISHED"}, str(res))
+arm = bpy.data.objects.get(name)
+check("armature named after the photo", arm is not None and arm.type == "ARMATURE", str(arm))
+if arm is not None:
+    check("armature selected and active", arm.select_get() and bpy.context.view_layer.objects.active == arm)
+    bones = [b.name for b in arm.data.bones]
+    summary["bones"] = len(bones)
+    check("mixamo bones", "mixamorig:Hips" in bones and len(bones) >= 50, f"{len(bones)} bones: {bones[:5]}")
+    meshes = [o for o in bpy.data.objects if o.type == "MESH"]
+    check("a mesh", len(meshes) >= 1, str(meshes))
+    if meshes:
+        m = meshes[0]
+        groups = {g.name for g in m.vertex_groups}
+        summary["vertex_groups"] = len(groups)
+        check("vertex groups are bones", len(groups) > 10 and groups <= set(bones), f"{len(groups)} groups")
+        skinned = m.find_armature() == arm or any(md.type == "ARMATURE" and md.object == arm for md in m.modifiers)
+        check("mesh skinned to the armature", skinned)
+        keys = m.data.shape_keys.key_blocks if m.data.shape_keys else []
+        summary["shape_keys"] = len(keys)
+        check("shape keys", len(keys) > 1, f"{len(keys)} key blocks")
+        summary["vertices"] = len(m.data.vertices)
+
+# 2. Without shape keys: none.
+before = set(bpy.data.objects)
+res = bpy.ops.import_scene.densebody_photo(filepath=os.path.abspath(args.photo), rig="cmu", shape_keys=False)
+new = [o for o in bpy.data.objects if o not in before]
+cmu = next((o for o in new if o.type == "ARMATURE"), None)
+check("second import (cmu rig)", res == {"FINISHED"} and cmu is not None, str(res))
+new_mesh = next((o for o in new if o.type == "MESH"), None)
+check("no shape keys unless asked", new_mesh is not None and new_mesh.data.shape_keys is None)
+
+# 3. An error from the binary reaches the user.
+bad = os.path.join(args.workdir, "not_a_photo.jpg")
+with open(bad, "w") as f:
+    f.write("plain text")
+try:
+    bpy.ops.import_scene.densebody_photo(filepath=bad)
+    check("bad photo reported", False, "no error raised")
+except RuntimeError as e:
+    msg = str(e)
+    summary["bad_photo_error"] = msg
+    check("bad photo reported", "not_a_photo.jpg" in msg and "not a JPEG or PNG" in msg, msg)
+
+# 4. Pose from Photo onto the CMU-named armature: bones move.
+if cmu is not None:
+    for o in bpy.context.view_layer.objects:
+        o.select_set(False)
+    cmu.select_set(True)
+    bpy.context.view_layer.objects.active = cmu
+    for pb in cmu.pose.bones:
+        pb.rotation_mode = "QUATERNION"
+        pb.rotation_quaternion = (1, 0, 0, 0)
+    res = bpy.ops.densebody.pose_from_photo(filepath=os.path.abspath(args.photo))
+    moved = sum(1 for pb in cmu.pose.bones if abs(pb.rotation_quaternion.angle) > 1e-3)
+    summary["posed_bones"] = moved
+    check("pose from photo", res == {"FINISHED"} and moved > 5, f"{res}, {moved} bones rotated")
+    check("pose from photo leaves no extra objects", set(bpy.data.objects) == before | set(new))
+
+# 5. Animate from BVH.
+if args.bvh and arm is not None:
+    for o in bpy.context.view_layer.objects:
+        o.select_set(False)
+    arm.select_set(True)
+    bpy.context.view_layer.objects.active = arm
+    try:
+        res = bpy.ops.densebody.animate_bvh(filepath=os.path.abspath(args.bvh))
+        act = arm.animation_data.action if arm.animation_data else None
+        check("animate from bvh", res == {"FINISHED"} and act is not None, str(res))
+        if act is not None:
+            summary["animation_frames"] = list(act.frame_range)
+    except RuntimeError as e:
+        check("animate from bvh", False, str(e))
+
+print(json.dumps(summary, indent=2))
+sys.exit(1 if summary["failures"] else 0)
