@@ -30,3 +30,22 @@ fn blender_imports_glb_variants() {
         eprintln!("{}: {report}", f.display());
     }
 }
+
+#[test]
+fn blender_imports_usda() {
+    let Some(py) = bpy_python() else { return };
+    let m = model();
+    let dir = tempfile::tempdir().unwrap();
+    for (preset, shape_keys) in [(RigPreset::Mixamo, true), (RigPreset::Full, false)] {
+        let rig = preset.resolve(&m).unwrap();
+        let av = Avatar::new(&m, rig, &[0.3], test_pose(&m, rig)).unwrap();
+        let opts = ExportOptions { shape_keys, ..Default::default() };
+        let f = dir.path().join(format!("{preset:?}.usda"));
+        export(&av, &opts, &f).unwrap();
+        let mut p = Prepared::new(&av, &opts).unwrap();
+        p.names = densebody_export::usd::usd_joint_names(&p.names);
+        let posed = p.skinned(&p.pose_world, &[]);
+        let report = blender_check(&py, &f, &blender_expect(&p, Some(posed), None, shape_keys));
+        eprintln!("{}: {report}", f.display());
+    }
+}

@@ -122,3 +122,18 @@ pub fn blender_check(python: &Path, file: &Path, expect: &serde_json::Value) -> 
     assert!(out.status.success() && report["ok"] == true, "{}: Blender check failed: {}", file.display(), serde_json::to_string_pretty(&report).unwrap());
     report
 }
+
+/// Runs usd_check.py on `file` with the expected skinned points; panics on failure.
+pub fn usd_check(python: &Path, file: &Path, points: &[[f32; 3]], tol_m: f64) -> serde_json::Value {
+    let exp_path = file.with_extension("expect.json");
+    std::fs::write(&exp_path, serde_json::to_vec(&serde_json::json!({"points": points, "tolerance_m": tol_m})).unwrap()).unwrap();
+    let script = workspace_root().join("tools/validators/usd_check.py");
+    let out = Command::new(python).arg(&script).arg(file).arg(&exp_path).output().expect("cannot run usd python");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = stdout.lines().find_map(|l| l.strip_prefix("DENSEBODY_REPORT ")).unwrap_or_else(|| {
+        panic!("{}: usd_check printed no report:\n{stdout}\n{}", file.display(), String::from_utf8_lossy(&out.stderr))
+    });
+    let report: serde_json::Value = serde_json::from_str(line).unwrap();
+    assert!(out.status.success() && report["ok"] == true, "{}: usd check failed: {}", file.display(), serde_json::to_string_pretty(&report).unwrap());
+    report
+}
