@@ -89,7 +89,7 @@ where
         });
     };
     let size = ((b.x1 - b.x0).max(b.y1 - b.y0)) / 2.0;
-    if !(size >= MIN_EXTENT) {
+    if size.is_nan() || size < MIN_EXTENT {
         return Err(FrameError::NoPerson {
             path: name.to_string(),
             extent: size.max(0.0),
@@ -169,6 +169,7 @@ mod tests {
             .collect())
     }
 
+    #[allow(clippy::ptr_arg)] // must match the closure's `&M` with M = Vec
     fn extent_of(points: &Vec<[f32; 2]>) -> Option<NormBox> {
         xy_extent(points.iter().copied())
     }

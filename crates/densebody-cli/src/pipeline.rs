@@ -167,7 +167,7 @@ impl Pipeline {
             model,
             fit_model,
             mapper,
-            predictor: Predictor::Net(net.to_inference()),
+            predictor: Predictor::Net(Box::new(net.to_inference())),
             resolution,
             weights_path,
             limits: PhotoLimits::default(),
@@ -392,7 +392,7 @@ impl OutputFile {
 
 /// What turns a crop into a map.
 enum Predictor {
-    Net(densebody_net::InferNet),
+    Net(Box<densebody_net::InferNet>),
     /// Test-only, see [`Pipeline::with_template_predictor`].
     Template(Vec<f32>),
 }
