@@ -65,8 +65,15 @@ impl RegionTable {
             problem: "smpl24 rig index out of range".into(),
         })?;
         let rest = model.rest_joints(rig_i, &[])?;
-        let smpl_naming = rig.joint_names.iter().any(|n| n.to_ascii_lowercase().contains("collar"));
-        let roles: Vec<(Role, Side)> = rig.joint_names.iter().map(|n| classify_in(n, smpl_naming)).collect();
+        let smpl_naming = rig
+            .joint_names
+            .iter()
+            .any(|n| n.to_ascii_lowercase().contains("collar"));
+        let roles: Vec<(Role, Side)> = rig
+            .joint_names
+            .iter()
+            .map(|n| classify_in(n, smpl_naming))
+            .collect();
         // Limb of each joint: its own role, else the nearest recognised ancestor's.
         let limb: Vec<Role> = (0..roles.len())
             .map(|j| {
@@ -80,12 +87,33 @@ impl RegionTable {
                 Role::Root
             })
             .collect();
-        let find = |role: Role, side: Side| roles.iter().position(|r| *r == (role, side)).map(|i| rest[i]);
-        let neck = roles.iter().position(|r| r.0 == Role::Neck || r.0 == Role::Head).map(|i| rest[i]);
-        let hips: Vec<[f32; 3]> = [Side::Left, Side::Right].iter().filter_map(|s| find(Role::Hip, *s)).collect();
-        let hip_y = if hips.is_empty() { rest[0][1] } else { hips.iter().map(|h| h[1]).sum::<f32>() / hips.len() as f32 };
+        let find = |role: Role, side: Side| {
+            roles
+                .iter()
+                .position(|r| *r == (role, side))
+                .map(|i| rest[i])
+        };
+        let neck = roles
+            .iter()
+            .position(|r| r.0 == Role::Neck || r.0 == Role::Head)
+            .map(|i| rest[i]);
+        let hips: Vec<[f32; 3]> = [Side::Left, Side::Right]
+            .iter()
+            .filter_map(|s| find(Role::Hip, *s))
+            .collect();
+        let hip_y = if hips.is_empty() {
+            rest[0][1]
+        } else {
+            hips.iter().map(|h| h[1]).sum::<f32>() / hips.len() as f32
+        };
         let neck_y = neck.map(|n| n[1]).unwrap_or(hip_y + 0.5);
-        let part_of = |v: usize| model.vertex_part.get(v).and_then(|&p| model.part_names.get(p as usize)).map(|s| s.as_str());
+        let part_of = |v: usize| {
+            model
+                .vertex_part
+                .get(v)
+                .and_then(|&p| model.part_names.get(p as usize))
+                .map(|s| s.as_str())
+        };
         let m = rig.skin.influences;
         let n = model.num_vertices();
         let mut region = Vec::with_capacity(n);
@@ -101,14 +129,18 @@ impl RegionTable {
                 (_, Role::Wrist) => (Region::Hand, 1.0),
                 (_, Role::Ankle) => (Region::Foot, 1.0),
                 (_, Role::Neck) => (Region::Neck, 1.0),
-                (_, Role::Shoulder | Role::Elbow) => match (find(Role::Shoulder, side), find(Role::Wrist, side)) {
-                    (Some(a), Some(b)) => (Region::Arm, seg_t(p, a, b)),
-                    _ => (Region::Arm, 0.5),
-                },
-                (_, Role::Hip | Role::Knee) => match (find(Role::Hip, side), find(Role::Ankle, side)) {
-                    (Some(a), Some(b)) => (Region::Leg, seg_t(p, a, b)),
-                    _ => (Region::Leg, 0.5),
-                },
+                (_, Role::Shoulder | Role::Elbow) => {
+                    match (find(Role::Shoulder, side), find(Role::Wrist, side)) {
+                        (Some(a), Some(b)) => (Region::Arm, seg_t(p, a, b)),
+                        _ => (Region::Arm, 0.5),
+                    }
+                }
+                (_, Role::Hip | Role::Knee) => {
+                    match (find(Role::Hip, side), find(Role::Ankle, side)) {
+                        (Some(a), Some(b)) => (Region::Leg, seg_t(p, a, b)),
+                        _ => (Region::Leg, 0.5),
+                    }
+                }
                 _ => (Region::Torso, (p[1] - hip_y) / (neck_y - hip_y).max(1e-3)),
             };
             region.push(r);
@@ -128,12 +160,26 @@ impl RegionTable {
             lo = [-0.1, neck_y, -0.1];
             hi = [0.1, neck_y + 0.25, 0.1];
         }
-        let c = [(lo[0] + hi[0]) * 0.5, (lo[1] + hi[1]) * 0.5, (lo[2] + hi[2]) * 0.5];
-        let e = [(hi[0] - lo[0]).max(1e-3) * 0.5, (hi[1] - lo[1]).max(1e-3) * 0.5, (hi[2] - lo[2]).max(1e-3) * 0.5];
+        let c = [
+            (lo[0] + hi[0]) * 0.5,
+            (lo[1] + hi[1]) * 0.5,
+            (lo[2] + hi[2]) * 0.5,
+        ];
+        let e = [
+            (hi[0] - lo[0]).max(1e-3) * 0.5,
+            (hi[1] - lo[1]).max(1e-3) * 0.5,
+            (hi[2] - lo[2]).max(1e-3) * 0.5,
+        ];
         let head_q = model
             .template
             .iter()
-            .map(|p| [(p[0] - c[0]) / e[0], (p[1] - c[1]) / e[1], (p[2] - c[2]) / e[2]])
+            .map(|p| {
+                [
+                    (p[0] - c[0]) / e[0],
+                    (p[1] - c[1]) / e[1],
+                    (p[2] - c[2]) / e[2],
+                ]
+            })
             .collect();
         Ok(RegionTable { region, t, head_q })
     }
@@ -143,11 +189,27 @@ impl RegionTable {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Pattern {
     Solid,
-    Stripes { axis: [f32; 3], freq: f32, duty: f32 },
-    Checks { a: [f32; 3], b: [f32; 3], freq: f32 },
-    Plasma { k: [[f32; 3]; 3], phase: [f32; 3] },
-    Dots { freq: f32, radius: f32 },
-    Strands { freq: f32 },
+    Stripes {
+        axis: [f32; 3],
+        freq: f32,
+        duty: f32,
+    },
+    Checks {
+        a: [f32; 3],
+        b: [f32; 3],
+        freq: f32,
+    },
+    Plasma {
+        k: [[f32; 3]; 3],
+        phase: [f32; 3],
+    },
+    Dots {
+        freq: f32,
+        radius: f32,
+    },
+    Strands {
+        freq: f32,
+    },
 }
 
 /// One material: colours, pattern and specular response.
@@ -170,7 +232,13 @@ impl Material {
     /// Albedo at template position `p` (metres).
     #[inline]
     pub fn albedo(&self, p: [f32; 3]) -> [f32; 3] {
-        let mix = |a: [f32; 3], b: [f32; 3], w: f32| [a[0] + (b[0] - a[0]) * w, a[1] + (b[1] - a[1]) * w, a[2] + (b[2] - a[2]) * w];
+        let mix = |a: [f32; 3], b: [f32; 3], w: f32| {
+            [
+                a[0] + (b[0] - a[0]) * w,
+                a[1] + (b[1] - a[1]) * w,
+                a[2] + (b[2] - a[2]) * w,
+            ]
+        };
         match self.pattern {
             Pattern::Solid => self.base,
             Pattern::Stripes { axis, freq, duty } => {
@@ -189,7 +257,9 @@ impl Material {
                 }
             }
             Pattern::Plasma { k, phase } => {
-                let s = (dot(p, k[0]) + phase[0]).sin() + (dot(p, k[1]) + phase[1]).sin() + (dot(p, k[2]) + phase[2]).sin();
+                let s = (dot(p, k[0]) + phase[0]).sin()
+                    + (dot(p, k[1]) + phase[1]).sin()
+                    + (dot(p, k[2]) + phase[2]).sin();
                 mix(self.base, self.alt, (s * 0.25 + 0.5).clamp(0.0, 1.0))
             }
             Pattern::Dots { freq, radius } => {
@@ -244,7 +314,11 @@ fn hsv(h: f32, s: f32, v: f32) -> [f32; 3] {
 
 fn random_unit(rng: &mut impl Rng) -> [f32; 3] {
     loop {
-        let v = [rng.random_range(-1f32..1.0), rng.random_range(-1f32..1.0), rng.random_range(-1f32..1.0)];
+        let v = [
+            rng.random_range(-1f32..1.0),
+            rng.random_range(-1f32..1.0),
+            rng.random_range(-1f32..1.0),
+        ];
         let l = dot(v, v).sqrt();
         if l > 0.1 && l <= 1.0 {
             return [v[0] / l, v[1] / l, v[2] / l];
@@ -259,8 +333,16 @@ fn cloth_colour(rng: &mut impl Rng) -> [f32; 3] {
             let g = rng.random_range(0.05f32..0.95);
             [g, g, g * rng.random_range(0.95f32..1.05)]
         }
-        2..=6 => hsv(rng.random(), rng.random_range(0.15f32..0.6), rng.random_range(0.2f32..0.8)),
-        _ => hsv(rng.random(), rng.random_range(0.6f32..1.0), rng.random_range(0.4f32..1.0)),
+        2..=6 => hsv(
+            rng.random(),
+            rng.random_range(0.15f32..0.6),
+            rng.random_range(0.2f32..0.8),
+        ),
+        _ => hsv(
+            rng.random(),
+            rng.random_range(0.6f32..1.0),
+            rng.random_range(0.4f32..1.0),
+        ),
     }
 }
 
@@ -275,7 +357,11 @@ fn cloth_material(rng: &mut impl Rng) -> Material {
     let pattern = match rng.random_range(0..10) {
         0..=3 => Pattern::Solid,
         4 | 5 => {
-            let axis = if rng.random::<f32>() < 0.7 { [0.0, 1.0, 0.0] } else { random_unit(rng) };
+            let axis = if rng.random::<f32>() < 0.7 {
+                [0.0, 1.0, 0.0]
+            } else {
+                random_unit(rng)
+            };
             Pattern::Stripes {
                 axis,
                 freq: rng.random_range(4f32..30.0),
@@ -296,7 +382,11 @@ fn cloth_material(rng: &mut impl Rng) -> Material {
             }
             Pattern::Plasma {
                 k,
-                phase: [rng.random_range(0f32..6.3), rng.random_range(0f32..6.3), rng.random_range(0f32..6.3)],
+                phase: [
+                    rng.random_range(0f32..6.3),
+                    rng.random_range(0f32..6.3),
+                    rng.random_range(0f32..6.3),
+                ],
             }
         }
         _ => Pattern::Dots {
@@ -347,7 +437,11 @@ impl Outfit {
             alt: [skin_base[0] * 0.9, skin_base[1] * 0.86, skin_base[2] * 0.86],
             pattern: Pattern::Plasma {
                 k: [[f, 0.3 * f, 0.0], [0.0, f, 0.5 * f], [0.6 * f, 0.0, f]],
-                phase: [rng.random_range(0f32..6.3), rng.random_range(0f32..6.3), rng.random_range(0f32..6.3)],
+                phase: [
+                    rng.random_range(0f32..6.3),
+                    rng.random_range(0f32..6.3),
+                    rng.random_range(0f32..6.3),
+                ],
             },
             specular: rng.random_range(0.05f32..0.2),
             shininess_log2: 4,
@@ -356,7 +450,9 @@ impl Outfit {
         let hair_mat = Material {
             base: hc,
             alt: [hc[0] * 0.6, hc[1] * 0.6, hc[2] * 0.6],
-            pattern: Pattern::Strands { freq: rng.random_range(150f32..400.0) },
+            pattern: Pattern::Strands {
+                freq: rng.random_range(150f32..400.0),
+            },
             specular: rng.random_range(0.1f32..0.35),
             shininess_log2: 5,
         };
@@ -393,64 +489,73 @@ impl Outfit {
     /// Material slot of every vertex, into `out`.
     pub fn assign(&self, regions: &RegionTable, out: &mut Vec<u8>) {
         out.clear();
-        out.extend(regions.region.iter().zip(&regions.t).zip(&regions.head_q).map(|((r, &t), q)| {
-            let hair = self.hair && q[1] + self.hair_back * (-q[2]).max(0.0) > self.hair_threshold && !(q[2] > 0.3 && q[1] < 0.5);
-            match r {
-                Region::Head => {
-                    if hair {
-                        HAIR
-                    } else {
-                        SKIN
+        out.extend(
+            regions
+                .region
+                .iter()
+                .zip(&regions.t)
+                .zip(&regions.head_q)
+                .map(|((r, &t), q)| {
+                    let hair = self.hair
+                        && q[1] + self.hair_back * (-q[2]).max(0.0) > self.hair_threshold
+                        && !(q[2] > 0.3 && q[1] < 0.5);
+                    match r {
+                        Region::Head => {
+                            if hair {
+                                HAIR
+                            } else {
+                                SKIN
+                            }
+                        }
+                        Region::Neck => {
+                            if hair && q[2] < -0.2 && self.hair_back > 1.2 {
+                                HAIR
+                            } else {
+                                SKIN
+                            }
+                        }
+                        Region::Hand => {
+                            if self.gloves {
+                                GLOVE
+                            } else {
+                                SKIN
+                            }
+                        }
+                        Region::Foot => {
+                            if self.shoes {
+                                SHOE
+                            } else {
+                                SKIN
+                            }
+                        }
+                        Region::Arm => {
+                            if self.has_top && t < self.sleeve {
+                                TOP
+                            } else {
+                                SKIN
+                            }
+                        }
+                        Region::Leg => {
+                            if self.shoes && t > 1.0 - self.shoe_height {
+                                SHOE
+                            } else if self.has_bottom && t < self.leg_length {
+                                BOTTOM
+                            } else {
+                                SKIN
+                            }
+                        }
+                        Region::Torso => {
+                            if self.has_bottom && t < self.waist {
+                                BOTTOM
+                            } else if self.has_top && t < self.neckline {
+                                TOP
+                            } else {
+                                SKIN
+                            }
+                        }
                     }
-                }
-                Region::Neck => {
-                    if hair && q[2] < -0.2 && self.hair_back > 1.2 {
-                        HAIR
-                    } else {
-                        SKIN
-                    }
-                }
-                Region::Hand => {
-                    if self.gloves {
-                        GLOVE
-                    } else {
-                        SKIN
-                    }
-                }
-                Region::Foot => {
-                    if self.shoes {
-                        SHOE
-                    } else {
-                        SKIN
-                    }
-                }
-                Region::Arm => {
-                    if self.has_top && t < self.sleeve {
-                        TOP
-                    } else {
-                        SKIN
-                    }
-                }
-                Region::Leg => {
-                    if self.shoes && t > 1.0 - self.shoe_height {
-                        SHOE
-                    } else if self.has_bottom && t < self.leg_length {
-                        BOTTOM
-                    } else {
-                        SKIN
-                    }
-                }
-                Region::Torso => {
-                    if self.has_bottom && t < self.waist {
-                        BOTTOM
-                    } else if self.has_top && t < self.neckline {
-                        TOP
-                    } else {
-                        SKIN
-                    }
-                }
-            }
-        }));
+                }),
+        );
     }
 }
 
@@ -464,11 +569,25 @@ mod tests {
         let model = crate::testmodel::tube_man();
         let table = RegionTable::new(&model).unwrap();
         let count = |r: Region| table.region.iter().filter(|&&x| x == r).count();
-        for r in [Region::Torso, Region::Arm, Region::Leg, Region::Foot, Region::Head, Region::Hand, Region::Neck] {
+        for r in [
+            Region::Torso,
+            Region::Arm,
+            Region::Leg,
+            Region::Foot,
+            Region::Head,
+            Region::Hand,
+            Region::Neck,
+        ] {
             assert!(count(r) > 0, "{r:?} missing");
         }
         // Arms go from ~0 at the shoulder to ~1 at the wrist.
-        let arm_t: Vec<f32> = table.region.iter().zip(&table.t).filter(|(r, _)| **r == Region::Arm).map(|(_, t)| *t).collect();
+        let arm_t: Vec<f32> = table
+            .region
+            .iter()
+            .zip(&table.t)
+            .filter(|(r, _)| **r == Region::Arm)
+            .map(|(_, t)| *t)
+            .collect();
         assert!(arm_t.iter().cloned().fold(f32::MAX, f32::min) < 0.1);
         assert!(arm_t.iter().cloned().fold(f32::MIN, f32::max) > 0.9);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
@@ -481,6 +600,12 @@ mod tests {
                 seen[s as usize] = true;
             }
         }
-        assert!(seen[SKIN as usize] && seen[TOP as usize] && seen[BOTTOM as usize] && seen[SHOE as usize] && seen[HAIR as usize]);
+        assert!(
+            seen[SKIN as usize]
+                && seen[TOP as usize]
+                && seen[BOTTOM as usize]
+                && seen[SHOE as usize]
+                && seen[HAIR as usize]
+        );
     }
 }

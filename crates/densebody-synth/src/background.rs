@@ -16,11 +16,21 @@ fn rand_colour(rng: &mut impl Rng) -> [f32; 3] {
 }
 
 fn lerp3(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
-    [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t, a[2] + (b[2] - a[2]) * t]
+    [
+        a[0] + (b[0] - a[0]) * t,
+        a[1] + (b[1] - a[1]) * t,
+        a[2] + (b[2] - a[2]) * t,
+    ]
 }
 
 /// Bilinear value noise: a random grid of `g x g` colours, smoothly interpolated.
-fn value_noise(canvas: &mut Canvas, g: usize, amp: f32, rng: &mut impl Rng, base: Option<[f32; 3]>) {
+fn value_noise(
+    canvas: &mut Canvas,
+    g: usize,
+    amp: f32,
+    rng: &mut impl Rng,
+    base: Option<[f32; 3]>,
+) {
     let g = g.max(2);
     let grid: Vec<[f32; 3]> = (0..(g + 1) * (g + 1)).map(|_| rand_colour(rng)).collect();
     let (w, h) = (canvas.width, canvas.height);
@@ -58,15 +68,25 @@ fn gradient(canvas: &mut Canvas, rng: &mut impl Rng) {
     let (w, h) = (canvas.width as f32, canvas.height as f32);
     for y in 0..canvas.height {
         for x in 0..canvas.width {
-            let t = (((x as f32 / w - 0.5) * dx + (y as f32 / h - 0.5) * dy) * 1.2 + 0.5).clamp(0.0, 1.0);
+            let t = (((x as f32 / w - 0.5) * dx + (y as f32 / h - 0.5) * dy) * 1.2 + 0.5)
+                .clamp(0.0, 1.0);
             let c = lerp3(a, b, t);
-            canvas.rgb[(y * canvas.width + x) * 3..(y * canvas.width + x) * 3 + 3].copy_from_slice(&c);
+            canvas.rgb[(y * canvas.width + x) * 3..(y * canvas.width + x) * 3 + 3]
+                .copy_from_slice(&c);
         }
     }
 }
 
 /// Fills an axis-aligned or rotated rectangle / ellipse with a colour (alpha blended).
-fn shape(canvas: &mut Canvas, centre: [f32; 2], half: [f32; 2], angle: f32, ellipse: bool, colour: [f32; 3], alpha: f32) {
+fn shape(
+    canvas: &mut Canvas,
+    centre: [f32; 2],
+    half: [f32; 2],
+    angle: f32,
+    ellipse: bool,
+    colour: [f32; 3],
+    alpha: f32,
+) {
     let (s, c) = angle.sin_cos();
     let r = half[0].max(half[1]);
     let x0 = ((centre[0] - r).floor().max(0.0)) as usize;
@@ -77,7 +97,11 @@ fn shape(canvas: &mut Canvas, centre: [f32; 2], half: [f32; 2], angle: f32, elli
         for x in x0..x1 {
             let (px, py) = (x as f32 + 0.5 - centre[0], y as f32 + 0.5 - centre[1]);
             let (u, v) = ((c * px + s * py) / half[0], (-s * px + c * py) / half[1]);
-            let inside = if ellipse { u * u + v * v <= 1.0 } else { u.abs() <= 1.0 && v.abs() <= 1.0 };
+            let inside = if ellipse {
+                u * u + v * v <= 1.0
+            } else {
+                u.abs() <= 1.0 && v.abs() <= 1.0
+            };
             if inside {
                 let o = &mut canvas.rgb[(y * canvas.width + x) * 3..(y * canvas.width + x) * 3 + 3];
                 for k in 0..3 {
@@ -92,9 +116,24 @@ fn shapes(canvas: &mut Canvas, n: usize, rng: &mut impl Rng) {
     let (w, h) = (canvas.width as f32, canvas.height as f32);
     for _ in 0..n {
         let centre = [rng.random_range(0.0..w), rng.random_range(0.0..h)];
-        let half = [rng.random_range(0.02..0.35) * w, rng.random_range(0.02..0.35) * h];
-        let alpha = if rng.random::<f32>() < 0.7 { 1.0 } else { rng.random_range(0.3..0.8) };
-        shape(canvas, centre, half, rng.random_range(0.0..3.2), rng.random::<bool>(), rand_colour(rng), alpha);
+        let half = [
+            rng.random_range(0.02..0.35) * w,
+            rng.random_range(0.02..0.35) * h,
+        ];
+        let alpha = if rng.random::<f32>() < 0.7 {
+            1.0
+        } else {
+            rng.random_range(0.3..0.8)
+        };
+        shape(
+            canvas,
+            centre,
+            half,
+            rng.random_range(0.0..3.2),
+            rng.random::<bool>(),
+            rand_colour(rng),
+            alpha,
+        );
     }
 }
 
@@ -107,10 +146,18 @@ fn texture(canvas: &mut Canvas, rng: &mut impl Rng) {
     let checks = rng.random::<bool>();
     for y in 0..canvas.height {
         for x in 0..canvas.width {
-            let (u, v) = ((c * x as f32 + s * y as f32) / period, (-s * x as f32 + c * y as f32) / period);
-            let on = if checks { (u.floor() as i64 + v.floor() as i64) & 1 == 0 } else { u.fract().abs() < 0.5 };
+            let (u, v) = (
+                (c * x as f32 + s * y as f32) / period,
+                (-s * x as f32 + c * y as f32) / period,
+            );
+            let on = if checks {
+                (u.floor() as i64 + v.floor() as i64) & 1 == 0
+            } else {
+                u.fract().abs() < 0.5
+            };
             let col = if on { a } else { b };
-            canvas.rgb[(y * canvas.width + x) * 3..(y * canvas.width + x) * 3 + 3].copy_from_slice(&col);
+            canvas.rgb[(y * canvas.width + x) * 3..(y * canvas.width + x) * 3 + 3]
+                .copy_from_slice(&col);
         }
     }
 }
@@ -127,7 +174,11 @@ fn floor_scene(canvas: &mut Canvas, camera: &Camera, floor_y: f32, rng: &mut imp
     for y in 0..canvas.height {
         for x in 0..canvas.width {
             // Ray direction in world: R^T K^-1 [u v 1].
-            let d_cam = [(x as f32 + 0.5 - camera.cx) / camera.fx, (y as f32 + 0.5 - camera.cy) / camera.fy, 1.0];
+            let d_cam = [
+                (x as f32 + 0.5 - camera.cx) / camera.fx,
+                (y as f32 + 0.5 - camera.cy) / camera.fy,
+                1.0,
+            ];
             let d = [
                 r[0][0] * d_cam[0] + r[1][0] * d_cam[1] + r[2][0] * d_cam[2],
                 r[0][1] * d_cam[0] + r[1][1] * d_cam[1] + r[2][1] * d_cam[2],
@@ -146,15 +197,25 @@ fn floor_scene(canvas: &mut Canvas, camera: &Camera, floor_y: f32, rng: &mut imp
                 let fade = (t / 25.0).min(1.0);
                 lerp3(if on { fa } else { fb }, lerp3(fa, fb, 0.5), fade)
             } else {
-                lerp3(wall_a, wall_b, (y as f32 / canvas.height as f32).clamp(0.0, 1.0))
+                lerp3(
+                    wall_a,
+                    wall_b,
+                    (y as f32 / canvas.height as f32).clamp(0.0, 1.0),
+                )
             };
-            canvas.rgb[(y * canvas.width + x) * 3..(y * canvas.width + x) * 3 + 3].copy_from_slice(&col);
+            canvas.rgb[(y * canvas.width + x) * 3..(y * canvas.width + x) * 3 + 3]
+                .copy_from_slice(&col);
         }
     }
 }
 
 /// Kind of background drawn (recorded in the metadata).
-pub fn draw_background(canvas: &mut Canvas, camera: &Camera, floor_y: f32, rng: &mut impl Rng) -> &'static str {
+pub fn draw_background(
+    canvas: &mut Canvas,
+    camera: &Camera,
+    floor_y: f32,
+    rng: &mut impl Rng,
+) -> &'static str {
     let kind = match rng.random_range(0..6) {
         0 => {
             gradient(canvas, rng);
@@ -198,12 +259,55 @@ pub fn draw_occluders(canvas: &mut Canvas, bbox: [f32; 4], rng: &mut impl Rng) -
     let n = rng.random_range(1..4);
     let (bw, bh) = ((bbox[2] - bbox[0]).max(4.0), (bbox[3] - bbox[1]).max(4.0));
     for _ in 0..n {
-        let centre = [rng.random_range(bbox[0]..bbox[0] + bw), rng.random_range(bbox[1]..bbox[1] + bh)];
+        let centre = [
+            rng.random_range(bbox[0]..bbox[0] + bw),
+            rng.random_range(bbox[1]..bbox[1] + bh),
+        ];
         let area = rng.random_range(0.02f32..0.12) * bw * bh;
         let aspect = rng.random_range(0.15f32..1.0);
         let a = (area / aspect / std::f32::consts::PI).sqrt();
         let half = [a, a * aspect];
-        shape(canvas, centre, half, rng.random_range(0.0..3.2), rng.random::<bool>(), rand_colour(rng), 1.0);
+        shape(
+            canvas,
+            centre,
+            half,
+            rng.random_range(0.0..3.2),
+            rng.random::<bool>(),
+            rand_colour(rng),
+            1.0,
+        );
     }
     n
+}
+
+/// Bilinear resize of an RGB float image (pixel centres aligned), `src` -> `dst`.
+pub fn resize_bilinear(src: &[f32], sw: usize, sh: usize, dst: &mut [f32], dw: usize, dh: usize) {
+    let (fx, fy) = (sw as f32 / dw as f32, sh as f32 / dh as f32);
+    let xs: Vec<(usize, usize, f32)> = (0..dw)
+        .map(|x| {
+            let s = ((x as f32 + 0.5) * fx - 0.5).clamp(0.0, (sw - 1) as f32);
+            let i = s as usize;
+            (i, (i + 1).min(sw - 1), s - i as f32)
+        })
+        .collect();
+    for y in 0..dh {
+        let s = ((y as f32 + 0.5) * fy - 0.5).clamp(0.0, (sh - 1) as f32);
+        let (j0, j1, ty) = (
+            s as usize,
+            (s as usize + 1).min(sh - 1),
+            s - (s as usize) as f32,
+        );
+        let (r0, r1) = (
+            &src[j0 * sw * 3..(j0 + 1) * sw * 3],
+            &src[j1 * sw * 3..(j1 + 1) * sw * 3],
+        );
+        let row = &mut dst[y * dw * 3..(y + 1) * dw * 3];
+        for (o, &(i0, i1, tx)) in row.chunks_exact_mut(3).zip(&xs) {
+            for k in 0..3 {
+                let a = r0[i0 * 3 + k] + (r0[i1 * 3 + k] - r0[i0 * 3 + k]) * tx;
+                let b = r1[i0 * 3 + k] + (r1[i1 * 3 + k] - r1[i0 * 3 + k]) * tx;
+                o[k] = a + (b - a) * ty;
+            }
+        }
+    }
 }

@@ -63,7 +63,10 @@ impl Camera {
     /// Camera-frame point to pixel coordinates.
     #[inline]
     pub fn project(&self, pc: [f32; 3]) -> [f32; 2] {
-        [self.fx * pc[0] / pc[2] + self.cx, self.fy * pc[1] / pc[2] + self.cy]
+        [
+            self.fx * pc[0] / pc[2] + self.cx,
+            self.fy * pc[1] / pc[2] + self.cy,
+        ]
     }
 
     /// The camera centre in world coordinates.
@@ -84,7 +87,11 @@ fn normalize(v: [f32; 3]) -> [f32; 3] {
 }
 
 fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 
 /// Samples a camera looking at the posed body and a square crop that centres it.
@@ -92,7 +99,13 @@ fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
 /// `verts` are the posed vertices (world). The crop is the body's projected bounding
 /// box grown by `margin` of its larger side on each side; train crops get a little
 /// scale and shift jitter (limbs may touch or cross the border), test crops none.
-pub fn sample_camera(verts: &[[f32; 3]], resolution: usize, margin: f32, split: Split, rng: &mut impl Rng) -> (Camera, Crop) {
+pub fn sample_camera(
+    verts: &[[f32; 3]],
+    resolution: usize,
+    margin: f32,
+    split: Split,
+    rng: &mut impl Rng,
+) -> (Camera, Crop) {
     let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
     for v in verts {
         for a in 0..3 {
@@ -100,8 +113,14 @@ pub fn sample_camera(verts: &[[f32; 3]], resolution: usize, margin: f32, split: 
             hi[a] = hi[a].max(v[a]);
         }
     }
-    let centre = [(lo[0] + hi[0]) * 0.5, (lo[1] + hi[1]) * 0.5, (lo[2] + hi[2]) * 0.5];
-    let extent = ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2)).sqrt().max(0.1);
+    let centre = [
+        (lo[0] + hi[0]) * 0.5,
+        (lo[1] + hi[1]) * 0.5,
+        (lo[2] + hi[2]) * 0.5,
+    ];
+    let extent = ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2))
+        .sqrt()
+        .max(0.1);
     let azimuth = rng.random_range(0.0..std::f32::consts::TAU);
     let elevation = rng.random_range(-10f32..35.0).to_radians();
     let roll = if rng.random::<f32>() < 0.7 {
@@ -122,7 +141,11 @@ pub fn sample_camera(verts: &[[f32; 3]], resolution: usize, margin: f32, split: 
     let x0 = normalize(cross(z, [0.0, 1.0, 0.0]));
     let y0 = cross(z, x0);
     let (s, c) = roll.sin_cos();
-    let x = [c * x0[0] + s * y0[0], c * x0[1] + s * y0[1], c * x0[2] + s * y0[2]];
+    let x = [
+        c * x0[0] + s * y0[0],
+        c * x0[1] + s * y0[1],
+        c * x0[2] + s * y0[2],
+    ];
     let y = cross(z, x);
     let rotation = [x, y, z];
     let translation = [
@@ -131,7 +154,10 @@ pub fn sample_camera(verts: &[[f32; 3]], resolution: usize, margin: f32, split: 
         -(z[0] * eye[0] + z[1] * eye[1] + z[2] * eye[2]),
     ];
     // The person sits anywhere in the middle of the virtual photo (off-axis perspective).
-    let shift = [rng.random_range(-0.25f32..0.25) * PHOTO_WIDTH, rng.random_range(-0.2f32..0.2) * PHOTO_HEIGHT];
+    let shift = [
+        rng.random_range(-0.25f32..0.25) * PHOTO_WIDTH,
+        rng.random_range(-0.2f32..0.2) * PHOTO_HEIGHT,
+    ];
     let photo = Camera {
         fx: photo_focal,
         fy: photo_focal,
@@ -209,7 +235,10 @@ mod tests {
                 lo = lo.min(p[0].min(p[1]));
                 hi = hi.max(p[0].max(p[1]));
             }
-            assert!(lo >= 256.0 * 0.08 - 1e-2 && hi <= 256.0 * 0.92 + 1e-2, "{lo} {hi}");
+            assert!(
+                lo >= 256.0 * 0.08 - 1e-2 && hi <= 256.0 * 0.92 + 1e-2,
+                "{lo} {hi}"
+            );
             let c = cam.centre();
             let back = cam.to_camera(c);
             assert!(back.iter().all(|x| x.abs() < 1e-3));

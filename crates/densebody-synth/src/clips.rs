@@ -18,7 +18,12 @@ pub const CMU_CLIPS: [(&str, Split); 2] = [("01_01.bvh", Split::Train), ("01_03.
 pub const FRAME_STEP_SECONDS: f64 = 0.1;
 
 /// Loads a BVH file as a clip of `split`, keeping one frame every `step_seconds`.
-pub fn load_bvh_clip(path: &Path, model: &BodyModel, split: Split, step_seconds: f64) -> Result<MotionClip, SynthError> {
+pub fn load_bvh_clip(
+    path: &Path,
+    model: &BodyModel,
+    split: Split,
+    step_seconds: f64,
+) -> Result<MotionClip, SynthError> {
     let bvh = densebody_body::bvh::load(path)?;
     let rig = model.smpl24.rig;
     let origin = path.display().to_string();
@@ -28,8 +33,16 @@ pub fn load_bvh_clip(path: &Path, model: &BodyModel, split: Split, step_seconds:
     if frames.is_empty() {
         return Err(SynthError::invalid(path, "the motion has no frames"));
     }
-    let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| origin.clone());
-    Ok(MotionClip { name, rig, frames, split })
+    let name = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| origin.clone());
+    Ok(MotionClip {
+        name,
+        rig,
+        frames,
+        split,
+    })
 }
 
 /// The packaged CMU clips that exist on this machine, each in its fixed split.

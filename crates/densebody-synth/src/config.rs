@@ -27,7 +27,9 @@ impl std::str::FromStr for Split {
         match s {
             "train" => Ok(Split::Train),
             "test" => Ok(Split::Test),
-            other => Err(SynthError::Config(format!("unknown split '{other}' (expected train or test)"))),
+            other => Err(SynthError::Config(format!(
+                "unknown split '{other}' (expected train or test)"
+            ))),
         }
     }
 }
@@ -74,18 +76,31 @@ impl SynthConfig {
     pub fn validate(&self) -> Result<(), SynthError> {
         let bad = |m: String| Err(SynthError::Config(m));
         if !(16..=4096).contains(&self.resolution) {
-            return bad(format!("resolution {} is outside 16..=4096", self.resolution));
+            return bad(format!(
+                "resolution {} is outside 16..=4096",
+                self.resolution
+            ));
         }
         if !(8..=4096).contains(&self.map_resolution) {
-            return bad(format!("map resolution {} is outside 8..=4096", self.map_resolution));
+            return bad(format!(
+                "map resolution {} is outside 8..=4096",
+                self.map_resolution
+            ));
         }
         if !(0.0..=1.0).contains(&self.margin) {
             return bad(format!("margin {} is outside 0..=1", self.margin));
         }
-        if !(self.beta_sd >= 0.0 && self.beta_sd.is_finite() && self.beta_clip >= 0.0 && self.beta_clip.is_finite()) {
+        if !(self.beta_sd >= 0.0
+            && self.beta_sd.is_finite()
+            && self.beta_clip >= 0.0
+            && self.beta_clip.is_finite())
+        {
             return bad("beta_sd and beta_clip must be finite and >= 0".into());
         }
-        for (name, p) in [("clip_probability", self.clip_probability), ("occluder_probability", self.occluder_probability)] {
+        for (name, p) in [
+            ("clip_probability", self.clip_probability),
+            ("occluder_probability", self.occluder_probability),
+        ] {
             if !(0.0..=1.0).contains(&p) {
                 return bad(format!("{name} {p} is outside 0..=1"));
             }

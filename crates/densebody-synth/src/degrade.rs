@@ -22,9 +22,21 @@ impl Degradations {
             brightness: rng.random_range(-0.12f32..0.12),
             contrast: rng.random_range(0.75f32..1.25),
             saturation: rng.random_range(0.6f32..1.3),
-            blur_passes: if rng.random::<f32>() < 0.3 { rng.random_range(1..3) } else { 0 },
-            noise_sigma: if rng.random::<f32>() < 0.5 { rng.random_range(0.005f32..0.03) } else { 0.0 },
-            jpeg_quality: if rng.random::<f32>() < 0.4 { rng.random_range(30..92) } else { 0 },
+            blur_passes: if rng.random::<f32>() < 0.3 {
+                rng.random_range(1..3)
+            } else {
+                0
+            },
+            noise_sigma: if rng.random::<f32>() < 0.5 {
+                rng.random_range(0.005f32..0.03)
+            } else {
+                0.0
+            },
+            jpeg_quality: if rng.random::<f32>() < 0.3 {
+                rng.random_range(30..92)
+            } else {
+                0
+            },
         }
     }
 
@@ -46,7 +58,9 @@ fn blur121(rgb: &mut [f32], w: usize, h: usize, tmp: &mut Vec<f32>) {
         for x in 0..w {
             let (l, r) = (x.saturating_sub(1), (x + 1).min(w - 1));
             for k in 0..3 {
-                tmp[(y * w + x) * 3 + k] = 0.25 * rgb[(y * w + l) * 3 + k] + 0.5 * rgb[(y * w + x) * 3 + k] + 0.25 * rgb[(y * w + r) * 3 + k];
+                tmp[(y * w + x) * 3 + k] = 0.25 * rgb[(y * w + l) * 3 + k]
+                    + 0.5 * rgb[(y * w + x) * 3 + k]
+                    + 0.25 * rgb[(y * w + r) * 3 + k];
             }
         }
     }
@@ -54,14 +68,24 @@ fn blur121(rgb: &mut [f32], w: usize, h: usize, tmp: &mut Vec<f32>) {
         let (u, d) = (y.saturating_sub(1), (y + 1).min(h - 1));
         for x in 0..w {
             for k in 0..3 {
-                rgb[(y * w + x) * 3 + k] = 0.25 * tmp[(u * w + x) * 3 + k] + 0.5 * tmp[(y * w + x) * 3 + k] + 0.25 * tmp[(d * w + x) * 3 + k];
+                rgb[(y * w + x) * 3 + k] = 0.25 * tmp[(u * w + x) * 3 + k]
+                    + 0.5 * tmp[(y * w + x) * 3 + k]
+                    + 0.25 * tmp[(d * w + x) * 3 + k];
             }
         }
     }
 }
 
 /// Applies jitter, blur and noise to a float image and quantises it into `out`.
-pub fn apply_float(rgb: &mut [f32], w: usize, h: usize, d: &Degradations, noise_seed: u64, tmp: &mut Vec<f32>, out: &mut Vec<u8>) {
+pub fn apply_float(
+    rgb: &mut [f32],
+    w: usize,
+    h: usize,
+    d: &Degradations,
+    noise_seed: u64,
+    tmp: &mut Vec<f32>,
+    out: &mut Vec<u8>,
+) {
     for _ in 0..d.blur_passes {
         blur121(rgb, w, h, tmp);
     }
@@ -74,15 +98,23 @@ pub fn apply_float(rgb: &mut [f32], w: usize, h: usize, d: &Degradations, noise_
         ((s.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 40) as f32) * (1.0 / 16_777_216.0)
     };
     out.clear();
-    out.reserve(rgb.len());
-    for px in rgb.chunks_exact(3) {
+    out.resize(rgb.len(), 0);
+    // v = ((luma + (c - luma) * sat) - 0.5) * contrast + 0.5 + brightness, in 0..255.
+    let (sat, con) = (d.saturation, d.contrast * 255.0);
+    let offset = (0.5 + d.brightness - 0.5 * d.contrast) * 255.0 + 0.5;
+    let noisy = d.noise_sigma > 0.0;
+    let amp = d.noise_sigma * 2.45 * 255.0;
+    for (px, o) in rgb.chunks_exact(3).zip(out.chunks_exact_mut(3)) {
         let luma = 0.299 * px[0] + 0.587 * px[1] + 0.114 * px[2];
         // A triangular-distributed sample (sum of two uniforms) approximates Gaussian noise.
-        let noise = if d.noise_sigma > 0.0 { (next() + next() - 1.0) * d.noise_sigma * 2.45 } else { 0.0 };
-        for &c in px {
-            let sat = luma + (c - luma) * d.saturation;
-            let v = (sat - 0.5) * d.contrast + 0.5 + d.brightness + noise;
-            out.push((v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8);
+        let noise = if noisy {
+            (next() + next() - 1.0) * amp
+        } else {
+            0.0
+        };
+        for k in 0..3 {
+            let v = (luma + (px[k] - luma) * sat) * con + offset + noise;
+            o[k] = v.clamp(0.0, 255.0) as u8;
         }
     }
 }
@@ -97,7 +129,9 @@ pub fn jpeg_roundtrip(rgb: &mut [u8], w: usize, h: usize, quality: u8) -> Result
         .map_err(|e| SynthError::Config(format!("JPEG decode failed: {e}")))?
         .into_rgb8();
     if img.as_raw().len() != rgb.len() {
-        return Err(SynthError::Config("JPEG round trip changed the image size".into()));
+        return Err(SynthError::Config(
+            "JPEG round trip changed the image size".into(),
+        ));
     }
     rgb.copy_from_slice(img.as_raw());
     Ok(())
@@ -110,7 +144,9 @@ mod tests {
     #[test]
     fn identity_when_nothing_applied_and_jpeg_changes_pixels() {
         let (w, h) = (16, 16);
-        let mut rgb: Vec<f32> = (0..w * h * 3).map(|i| ((i * 37) % 255) as f32 / 255.0).collect();
+        let mut rgb: Vec<f32> = (0..w * h * 3)
+            .map(|i| ((i * 37) % 255) as f32 / 255.0)
+            .collect();
         let orig: Vec<u8> = rgb.iter().map(|v| (v * 255.0 + 0.5) as u8).collect();
         let (mut tmp, mut out) = (Vec::new(), Vec::new());
         apply_float(&mut rgb, w, h, &Degradations::none(), 1, &mut tmp, &mut out);

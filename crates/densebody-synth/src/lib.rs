@@ -9,11 +9,13 @@
 
 pub mod appearance;
 pub mod background;
+pub mod bench;
 pub mod camera;
 pub mod clips;
 pub mod config;
 pub mod degrade;
 pub mod error;
+pub mod fastpose;
 pub mod pose;
 pub mod preview;
 pub mod raster;
@@ -25,6 +27,7 @@ pub mod shard;
 pub mod stream;
 pub mod testmodel;
 
+pub use bench::{bench_synth, BenchReport};
 pub use camera::{Camera, Crop};
 pub use config::{Split, SynthConfig};
 pub use error::SynthError;

@@ -67,7 +67,10 @@ impl ProceduralPoses {
         })?;
         let rest = model.rest_joints(rig, &[])?;
         let tails = model.rest_tails(rig, &[])?;
-        let smpl_naming = r.joint_names.iter().any(|n| n.to_ascii_lowercase().contains("collar"));
+        let smpl_naming = r
+            .joint_names
+            .iter()
+            .any(|n| n.to_ascii_lowercase().contains("collar"));
         let mut joints: Vec<JointInfo> = r
             .joint_names
             .iter()
@@ -89,17 +92,34 @@ impl ProceduralPoses {
                 j.share = 1.0 / n as f32;
             }
         }
-        let limbs = [Role::Hip, Role::Knee, Role::Ankle, Role::Shoulder, Role::Elbow, Role::Wrist];
-        let found = limbs.iter().filter(|role| joints.iter().any(|j| j.role == **role)).count();
+        let limbs = [
+            Role::Hip,
+            Role::Knee,
+            Role::Ankle,
+            Role::Shoulder,
+            Role::Elbow,
+            Role::Wrist,
+        ];
+        let found = limbs
+            .iter()
+            .filter(|role| joints.iter().any(|j| j.role == **role))
+            .count();
         if found < 4 {
             return Err(SynthError::Model {
                 model: model.name.clone(),
-                problem: format!("rig '{}': joint names not recognised (need hips, knees, shoulders, elbows)", r.name),
+                problem: format!(
+                    "rig '{}': joint names not recognised (need hips, knees, shoulders, elbows)",
+                    r.name
+                ),
             });
         }
         let key = |n: &str| {
             let lower = n.to_ascii_lowercase();
-            lower.replace(".l", ".?").replace(".r", ".?").replace("left", "?").replace("right", "?")
+            lower
+                .replace(".l", ".?")
+                .replace(".r", ".?")
+                .replace("left", "?")
+                .replace("right", "?")
         };
         let mirror = r
             .joint_names
@@ -109,13 +129,19 @@ impl ProceduralPoses {
                 if joints[j].side == Side::Centre {
                     return None;
                 }
-                r.joint_names
-                    .iter()
-                    .enumerate()
-                    .position(|(k, m)| k != j && joints[k].side != joints[j].side && joints[k].side != Side::Centre && key(m) == key(n))
+                r.joint_names.iter().enumerate().position(|(k, m)| {
+                    k != j
+                        && joints[k].side != joints[j].side
+                        && joints[k].side != Side::Centre
+                        && key(m) == key(n)
+                })
             })
             .collect();
-        Ok(ProceduralPoses { rig, joints, mirror })
+        Ok(ProceduralPoses {
+            rig,
+            joints,
+            mirror,
+        })
     }
 
     /// The rig these poses are for.
@@ -164,9 +190,16 @@ impl ProceduralPoses {
                     return [0.0; 3];
                 }
                 let s = if info.side == Side::Right { -1.0 } else { 1.0 };
-                let r = Rotation3::from_axis_angle(&Unit::new_normalize(info.axes.flex), ang[0] * info.share)
-                    * Rotation3::from_axis_angle(&Unit::new_normalize(info.axes.abduct), s * ang[1] * info.share)
-                    * Rotation3::from_axis_angle(&Unit::new_normalize(info.axes.twist), s * ang[2] * info.share);
+                let r = Rotation3::from_axis_angle(
+                    &Unit::new_normalize(info.axes.flex),
+                    ang[0] * info.share,
+                ) * Rotation3::from_axis_angle(
+                    &Unit::new_normalize(info.axes.abduct),
+                    s * ang[1] * info.share,
+                ) * Rotation3::from_axis_angle(
+                    &Unit::new_normalize(info.axes.twist),
+                    s * ang[2] * info.share,
+                );
                 matrix_to_axis_angle(r.matrix())
             })
             .collect();
@@ -218,7 +251,11 @@ impl PoseSources {
     /// Draws a pose for `split`: a clip frame with probability `clip_probability`
     /// when the split has clips, otherwise a procedural pose.
     pub fn sample(&self, split: Split, clip_probability: f32, rng: &mut impl Rng) -> SampledPose {
-        let clips: Vec<&MotionClip> = self.clips.iter().filter(|c| c.split == split && !c.frames.is_empty()).collect();
+        let clips: Vec<&MotionClip> = self
+            .clips
+            .iter()
+            .filter(|c| c.split == split && !c.frames.is_empty())
+            .collect();
         let total: usize = clips.iter().map(|c| c.frames.len()).sum();
         if total > 0 && rng.random::<f32>() < clip_probability {
             let mut k = rng.random_range(0..total);

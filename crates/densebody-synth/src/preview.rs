@@ -12,8 +12,8 @@ fn put(img: &mut image::RgbImage, x: i64, y: i64, c: [u8; 3], alpha: f32) {
         return;
     }
     let p = img.get_pixel_mut(x as u32, y as u32);
-    for k in 0..3 {
-        p.0[k] = (p.0[k] as f32 * (1.0 - alpha) + c[k] as f32 * alpha) as u8;
+    for (o, &ck) in p.0.iter_mut().zip(&c) {
+        *o = (*o as f32 * (1.0 - alpha) + ck as f32 * alpha) as u8;
     }
 }
 
@@ -21,7 +21,13 @@ fn line(img: &mut image::RgbImage, a: [f32; 2], b: [f32; 2], c: [u8; 3]) {
     let n = ((b[0] - a[0]).abs().max((b[1] - a[1]).abs()).ceil() as usize).clamp(1, 4096);
     for i in 0..=n {
         let t = i as f32 / n as f32;
-        put(img, (a[0] + (b[0] - a[0]) * t) as i64, (a[1] + (b[1] - a[1]) * t) as i64, c, 1.0);
+        put(
+            img,
+            (a[0] + (b[0] - a[0]) * t) as i64,
+            (a[1] + (b[1] - a[1]) * t) as i64,
+            c,
+            1.0,
+        );
     }
 }
 
@@ -32,7 +38,11 @@ pub fn tile(sample: &Sample, frame: &CropFrame) -> image::RgbImage {
     for y in 0..r {
         for x in 0..r {
             let i = ((y * r + x) * 3) as usize;
-            img.put_pixel(x, y, image::Rgb([sample.image[i], sample.image[i + 1], sample.image[i + 2]]));
+            img.put_pixel(
+                x,
+                y,
+                image::Rgb([sample.image[i], sample.image[i + 1], sample.image[i + 2]]),
+            );
         }
     }
     // Map x, y points, every few texels: where the map says the surface is.
@@ -86,17 +96,29 @@ pub fn tile(sample: &Sample, frame: &CropFrame) -> image::RgbImage {
 
 /// Writes a contact sheet of `samples` (grid, `columns` tiles wide) to `path` (PNG),
 /// through a temporary file and a rename.
-pub fn write_contact_sheet(samples: &[(Sample, CropFrame)], columns: usize, path: &Path) -> Result<(), SynthError> {
+pub fn write_contact_sheet(
+    samples: &[(Sample, CropFrame)],
+    columns: usize,
+    path: &Path,
+) -> Result<(), SynthError> {
     if samples.is_empty() {
-        return Err(SynthError::Config("contact sheet needs at least one sample".into()));
+        return Err(SynthError::Config(
+            "contact sheet needs at least one sample".into(),
+        ));
     }
     let r = samples[0].0.resolution as u32;
     let cols = columns.clamp(1, samples.len()) as u32;
     let rows = samples.len().div_ceil(cols as usize) as u32;
-    let mut sheet = image::RgbImage::from_pixel(cols * 2 * r + (cols - 1) * 4, rows * r + (rows - 1) * 4, image::Rgb([255, 255, 255]));
+    let mut sheet = image::RgbImage::from_pixel(
+        cols * 2 * r + (cols - 1) * 4,
+        rows * r + (rows - 1) * 4,
+        image::Rgb([255, 255, 255]),
+    );
     for (i, (s, f)) in samples.iter().enumerate() {
         if s.resolution as u32 != r {
-            return Err(SynthError::Config("contact sheet samples differ in resolution".into()));
+            return Err(SynthError::Config(
+                "contact sheet samples differ in resolution".into(),
+            ));
         }
         let t = tile(s, f);
         let (cx, cy) = ((i as u32 % cols) * (2 * r + 4), (i as u32 / cols) * (r + 4));

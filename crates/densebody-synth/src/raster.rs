@@ -54,7 +54,11 @@ impl VisBuffer {
     pub fn draw(&mut self, verts: &[ScreenVertex], faces: &[[u32; 3]], cull: bool) {
         let (w, h) = (self.width as i32, self.height as i32);
         for (fi, f) in faces.iter().enumerate() {
-            let (a, b, c) = (verts[f[0] as usize], verts[f[1] as usize], verts[f[2] as usize]);
+            let (a, b, c) = (
+                verts[f[0] as usize],
+                verts[f[1] as usize],
+                verts[f[2] as usize],
+            );
             if a.inv_z <= 0.0 || b.inv_z <= 0.0 || c.inv_z <= 0.0 {
                 continue;
             }
@@ -109,7 +113,13 @@ impl VisBuffer {
 
 /// Perspective-correct barycentrics of pixel centre (px, py) in triangle (a, b, c).
 #[inline]
-pub fn perspective_barycentrics(a: ScreenVertex, b: ScreenVertex, c: ScreenVertex, px: f32, py: f32) -> [f32; 3] {
+pub fn perspective_barycentrics(
+    a: ScreenVertex,
+    b: ScreenVertex,
+    c: ScreenVertex,
+    px: f32,
+    py: f32,
+) -> [f32; 3] {
     let area = edge(a.x, a.y, b.x, b.y, c.x, c.y);
     let inv = if area != 0.0 { 1.0 / area } else { 0.0 };
     let s0 = edge(b.x, b.y, c.x, c.y, px, py) * inv * a.inv_z;
@@ -127,16 +137,29 @@ mod tests {
     use super::*;
 
     fn sv(x: f32, y: f32, z: f32) -> ScreenVertex {
-        ScreenVertex { x, y, inv_z: 1.0 / z }
+        ScreenVertex {
+            x,
+            y,
+            inv_z: 1.0 / z,
+        }
     }
 
     #[test]
     fn nearer_triangle_wins_and_culling_uses_winding() {
         let mut vb = VisBuffer::new(32, 32);
         // Front-facing (negative area in y-down) at depth 2, a second one at depth 1.
-        let verts = [sv(2.0, 2.0, 2.0), sv(2.0, 30.0, 2.0), sv(30.0, 2.0, 2.0), sv(0.0, 0.0, 1.0), sv(0.0, 20.0, 1.0), sv(20.0, 0.0, 1.0)];
+        let verts = [
+            sv(2.0, 2.0, 2.0),
+            sv(2.0, 30.0, 2.0),
+            sv(30.0, 2.0, 2.0),
+            sv(0.0, 0.0, 1.0),
+            sv(0.0, 20.0, 1.0),
+            sv(20.0, 0.0, 1.0),
+        ];
         let faces = [[0, 1, 2], [3, 4, 5]];
-        let area = edge(verts[0].x, verts[0].y, verts[1].x, verts[1].y, verts[2].x, verts[2].y);
+        let area = edge(
+            verts[0].x, verts[0].y, verts[1].x, verts[1].y, verts[2].x, verts[2].y,
+        );
         assert!(area < 0.0);
         vb.draw(&verts, &faces, true);
         assert_eq!(vb.face[5 * 32 + 5], 1);
@@ -152,7 +175,12 @@ mod tests {
     #[test]
     fn shared_edge_leaves_no_holes() {
         let mut vb = VisBuffer::new(16, 16);
-        let v = [sv(0.0, 0.0, 1.0), sv(0.0, 16.0, 1.0), sv(16.0, 16.0, 1.0), sv(16.0, 0.0, 1.0)];
+        let v = [
+            sv(0.0, 0.0, 1.0),
+            sv(0.0, 16.0, 1.0),
+            sv(16.0, 16.0, 1.0),
+            sv(16.0, 0.0, 1.0),
+        ];
         vb.draw(&v, &[[0, 1, 2], [0, 2, 3]], true);
         assert_eq!(vb.coverage(), 256);
     }

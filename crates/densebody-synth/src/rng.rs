@@ -58,8 +58,15 @@ mod tests {
 
     #[test]
     fn streams_differ_by_split_index_and_component() {
-        let a = SampleKey { seed: 1, split: Split::Train, index: 0 };
-        let b = SampleKey { split: Split::Test, ..a };
+        let a = SampleKey {
+            seed: 1,
+            split: Split::Train,
+            index: 0,
+        };
+        let b = SampleKey {
+            split: Split::Test,
+            ..a
+        };
         let c = SampleKey { index: 1, ..a };
         assert_ne!(a.stream_seed(Stream::Shape), b.stream_seed(Stream::Shape));
         assert_ne!(a.stream_seed(Stream::Shape), c.stream_seed(Stream::Shape));

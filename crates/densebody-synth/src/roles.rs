@@ -34,7 +34,12 @@ pub enum Role {
 fn split_side(name: &str) -> (Side, String) {
     let base = name.rsplit(':').next().unwrap_or(name);
     let lower = base.to_ascii_lowercase();
-    for (suffix, side) in [(".l", Side::Left), ("_l", Side::Left), (".r", Side::Right), ("_r", Side::Right)] {
+    for (suffix, side) in [
+        (".l", Side::Left),
+        ("_l", Side::Left),
+        (".r", Side::Right),
+        ("_r", Side::Right),
+    ] {
         if let Some(s) = lower.strip_suffix(suffix) {
             return (side, s.to_string());
         }
@@ -47,7 +52,11 @@ fn split_side(name: &str) -> (Side, String) {
     // CMU's "LHipJoint", "RThumb": a single capital L/R before another capital.
     let b = base.as_bytes();
     if b.len() > 2 && (b[0] == b'L' || b[0] == b'R') && b[1].is_ascii_uppercase() {
-        let side = if b[0] == b'L' { Side::Left } else { Side::Right };
+        let side = if b[0] == b'L' {
+            Side::Left
+        } else {
+            Side::Right
+        };
         return (side, base[1..].to_ascii_lowercase());
     }
     (Side::Centre, lower)
@@ -76,7 +85,11 @@ pub fn classify_in(name: &str, smpl_naming: bool) -> (Role, Side) {
         "wrist" | "hand" => Role::Wrist,
         "clavicle" | "shoulder" | "collar" => Role::Clavicle,
         "head" => Role::Head,
-        _ if side == Side::Centre && (n.starts_with("spine") || n == "lowerback" || n == "chest" || n == "ab") => Role::Spine,
+        _ if side == Side::Centre
+            && (n.starts_with("spine") || n == "lowerback" || n == "chest" || n == "ab") =>
+        {
+            Role::Spine
+        }
         _ if side == Side::Centre && n.starts_with("neck") => Role::Neck,
         _ => Role::Other,
     };
@@ -120,9 +133,17 @@ pub fn axes_for(role: Role, d: Vector3<f32>) -> Axes {
         },
         _ => {
             let f = d.cross(&Vector3::z());
-            let flex = if f.norm() > 1e-3 { f.normalize() } else { Vector3::x() };
+            let flex = if f.norm() > 1e-3 {
+                f.normalize()
+            } else {
+                Vector3::x()
+            };
             let abduct = flex.cross(&d).normalize();
-            Axes { flex, abduct, twist: d }
+            Axes {
+                flex,
+                abduct,
+                twist: d,
+            }
         }
     }
 }
@@ -146,17 +167,28 @@ mod tests {
         assert_eq!(classify("Hips"), (Role::Root, Side::Centre));
         assert_eq!(classify("Neck1"), (Role::Neck, Side::Centre));
         assert_eq!(classify("finger2-1.L"), (Role::Other, Side::Left));
-        assert_eq!(classify_in("left_shoulder", true), (Role::Shoulder, Side::Left));
-        assert_eq!(classify_in("left_collar", true), (Role::Clavicle, Side::Left));
+        assert_eq!(
+            classify_in("left_shoulder", true),
+            (Role::Shoulder, Side::Left)
+        );
+        assert_eq!(
+            classify_in("left_collar", true),
+            (Role::Clavicle, Side::Left)
+        );
         assert_eq!(classify("right_knee"), (Role::Knee, Side::Right));
         assert_eq!(classify("spine2"), (Role::Spine, Side::Centre));
     }
 
     #[test]
     fn positive_flex_swings_forward() {
-        for d in [Vector3::new(0.0, -1.0, 0.0), Vector3::new(0.669, -0.743, 0.0), Vector3::new(-0.669, -0.743, 0.0)] {
+        for d in [
+            Vector3::new(0.0, -1.0, 0.0),
+            Vector3::new(0.669, -0.743, 0.0),
+            Vector3::new(-0.669, -0.743, 0.0),
+        ] {
             let a = axes_for(Role::Hip, d);
-            let r = nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(a.flex), 0.3);
+            let r =
+                nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(a.flex), 0.3);
             assert!((r * d).z > 0.2, "{d:?}");
             assert!(a.abduct.dot(&d).abs() < 1e-5 && a.flex.dot(&d).abs() < 1e-5);
         }

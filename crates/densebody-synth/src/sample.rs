@@ -2,11 +2,12 @@
 //! photo-like image, plus its ground truth (UV position map, joints, parameters).
 
 use crate::appearance::{Outfit, RegionTable};
-use crate::background::{draw_background, draw_occluders, Canvas};
+use crate::background::{draw_background, draw_occluders, resize_bilinear, Canvas};
 use crate::camera::{sample_camera, Camera, Crop};
 use crate::config::{Split, SynthConfig};
 use crate::degrade::{apply_float, jpeg_roundtrip, Degradations};
 use crate::error::SynthError;
+use crate::fastpose::FastPoser;
 use crate::pose::PoseSources;
 use crate::raster::{ScreenVertex, VisBuffer};
 use crate::rng::{SampleKey, Stream};
@@ -68,6 +69,7 @@ pub struct Workspace {
     normals: Vec<[f32; 3]>,
     materials: Vec<u8>,
     rgb: Vec<f32>,
+    bg: Vec<f32>,
     tmp: Vec<f32>,
 }
 
@@ -78,31 +80,47 @@ pub struct Synthesizer {
     poses: PoseSources,
     regions: RegionTable,
     mapper: Arc<UvMapper>,
+    poser: FastPoser,
 }
 
 /// Parents of the 24 SMPL-named joints (for drawing skeletons).
-pub const SMPL24_PARENTS: [i8; 24] = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21];
+pub const SMPL24_PARENTS: [i8; 24] = [
+    -1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21,
+];
 
 impl Synthesizer {
     /// Prepares a synthesizer. Clips must be retargeted to the rig of the model's
     /// 24 SMPL-named joints (their ground-truth joints come from that rig).
-    pub fn new(model: Arc<BodyModel>, config: SynthConfig, poses: PoseSources) -> Result<Self, SynthError> {
+    pub fn new(
+        model: Arc<BodyModel>,
+        config: SynthConfig,
+        poses: PoseSources,
+    ) -> Result<Self, SynthError> {
         config.validate()?;
-        let mapper = UvMapper::for_model(&model, config.map_resolution).map_err(|e| SynthError::Model {
-            model: model.name.clone(),
-            problem: format!("UV tables: {e}"),
-        })?;
+        let mapper =
+            UvMapper::for_model(&model, config.map_resolution).map_err(|e| SynthError::Model {
+                model: model.name.clone(),
+                problem: format!("UV tables: {e}"),
+            })?;
         Self::with_mapper(model, config, poses, Arc::new(mapper))
     }
 
     /// Like [`Synthesizer::new`] with prebuilt UV tables (their resolution wins).
-    pub fn with_mapper(model: Arc<BodyModel>, mut config: SynthConfig, poses: PoseSources, mapper: Arc<UvMapper>) -> Result<Self, SynthError> {
+    pub fn with_mapper(
+        model: Arc<BodyModel>,
+        mut config: SynthConfig,
+        poses: PoseSources,
+        mapper: Arc<UvMapper>,
+    ) -> Result<Self, SynthError> {
         config.map_resolution = mapper.resolution();
         config.validate()?;
         if model.smpl24.names.len() != 24 {
             return Err(SynthError::Model {
                 model: model.name.clone(),
-                problem: format!("has {} SMPL-named joints, expected 24", model.smpl24.names.len()),
+                problem: format!(
+                    "has {} SMPL-named joints, expected 24",
+                    model.smpl24.names.len()
+                ),
             });
         }
         if mapper.raster.num_vertices != model.num_vertices() {
@@ -120,10 +138,14 @@ impl Synthesizer {
             }
         }
         if poses.procedural.rig() != model.smpl24.rig {
-            return Err(SynthError::Config("procedural poses must use the rig of the 24 SMPL joints".into()));
+            return Err(SynthError::Config(
+                "procedural poses must use the rig of the 24 SMPL joints".into(),
+            ));
         }
         let regions = RegionTable::new(&model)?;
+        let poser = FastPoser::new(&model, model.smpl24.rig)?;
         Ok(Synthesizer {
+            poser,
             model,
             config,
             poses,
@@ -160,23 +182,31 @@ impl Synthesizer {
         let res = cfg.resolution;
 
         let mut rng = key.rng(Stream::Shape);
-        let normal = Normal::new(0.0f32, cfg.beta_sd.max(1e-6)).map_err(|e| SynthError::Config(e.to_string()))?;
-        let beta: Vec<f32> = (0..model.num_shapes).map(|_| normal.sample(&mut rng).clamp(-cfg.beta_clip, cfg.beta_clip)).collect();
+        let normal = Normal::new(0.0f32, cfg.beta_sd.max(1e-6))
+            .map_err(|e| SynthError::Config(e.to_string()))?;
+        let beta: Vec<f32> = (0..model.num_shapes)
+            .map(|_| normal.sample(&mut rng).clamp(-cfg.beta_clip, cfg.beta_clip))
+            .collect();
 
         let mut rng = key.rng(Stream::Pose);
         let sampled = self.poses.sample(key.split, cfg.clip_probability, &mut rng);
-        let posed = model.pose(sampled.rig, &beta, &sampled.pose)?;
+        let posed = self.poser.pose(model, &beta, &sampled.pose)?;
         let joints24 = model.smpl24_joints(&posed.joints);
 
         let mut rng = key.rng(Stream::Camera);
         let (camera, crop) = sample_camera(&posed.vertices, res, cfg.margin, key.split, &mut rng);
 
         ws.cam_verts.clear();
-        ws.cam_verts.extend(posed.vertices.iter().map(|&v| camera.to_camera(v)));
+        ws.cam_verts
+            .extend(posed.vertices.iter().map(|&v| camera.to_camera(v)));
         ws.screen.clear();
         ws.screen.extend(ws.cam_verts.iter().map(|&p| {
             let q = camera.project(p);
-            ScreenVertex { x: q[0], y: q[1], inv_z: 1.0 / p[2] }
+            ScreenVertex {
+                x: q[0],
+                y: q[1],
+                inv_z: 1.0 / p[2],
+            }
         }));
         let vis = ws.vis.get_or_insert_with(|| VisBuffer::new(res, res));
         vis.reset(res, res);
@@ -188,16 +218,36 @@ impl Synthesizer {
         let lights = Lights::sample(&mut rng);
         outfit.assign(&self.regions, &mut ws.materials);
 
+        // The background is drawn at half resolution and upsampled: 4x cheaper, and
+        // its softness reads like depth of field behind the in-focus person.
+        let half = res.div_ceil(2);
+        ws.bg.clear();
+        ws.bg.resize(half * half * 3, 0.0);
+        let mut half_cam = camera.clone();
+        let k = half as f32 / res as f32;
+        (half_cam.fx, half_cam.fy, half_cam.cx, half_cam.cy) =
+            (camera.fx * k, camera.fy * k, camera.cx * k, camera.cy * k);
+        (half_cam.width, half_cam.height) = (half, half);
+        let mut rng = key.rng(Stream::Background);
+        let floor_y = posed.vertices.iter().map(|v| v[1]).fold(f32::MAX, f32::min);
+        let background = draw_background(
+            &mut Canvas {
+                width: half,
+                height: half,
+                rgb: &mut ws.bg,
+            },
+            &half_cam,
+            floor_y,
+            &mut rng,
+        );
         ws.rgb.clear();
         ws.rgb.resize(res * res * 3, 0.0);
+        resize_bilinear(&ws.bg, half, half, &mut ws.rgb, res, res);
         let mut canvas = Canvas {
             width: res,
             height: res,
             rgb: &mut ws.rgb,
         };
-        let mut rng = key.rng(Stream::Background);
-        let floor_y = posed.vertices.iter().map(|v| v[1]).fold(f32::MAX, f32::min);
-        let background = draw_background(&mut canvas, &camera, floor_y, &mut rng);
         shade(
             &mut canvas,
             &ShadeInputs {
@@ -219,15 +269,32 @@ impl Synthesizer {
         if rng.random::<f32>() < cfg.occluder_probability {
             let mut bbox = [f32::MAX, f32::MAX, f32::MIN, f32::MIN];
             for s in &ws.screen {
-                bbox = [bbox[0].min(s.x), bbox[1].min(s.y), bbox[2].max(s.x), bbox[3].max(s.y)];
+                bbox = [
+                    bbox[0].min(s.x),
+                    bbox[1].min(s.y),
+                    bbox[2].max(s.x),
+                    bbox[3].max(s.y),
+                ];
             }
             occluders = draw_occluders(&mut canvas, bbox, &mut rng);
         }
 
         let mut rng = key.rng(Stream::Degrade);
-        let degradations = if cfg.degrade { Degradations::sample(&mut rng) } else { Degradations::none() };
+        let degradations = if cfg.degrade {
+            Degradations::sample(&mut rng)
+        } else {
+            Degradations::none()
+        };
         let mut image = Vec::new();
-        apply_float(&mut ws.rgb, res, res, &degradations, rng.random(), &mut ws.tmp, &mut image);
+        apply_float(
+            &mut ws.rgb,
+            res,
+            res,
+            &degradations,
+            rng.random(),
+            &mut ws.tmp,
+            &mut image,
+        );
         if degradations.jpeg_quality > 0 {
             jpeg_roundtrip(&mut image, res, res, degradations.jpeg_quality)?;
         }
@@ -236,8 +303,13 @@ impl Synthesizer {
         let joints_2d: Vec<[f32; 2]> = joints_3d.iter().map(|&j| camera.project(j)).collect();
         let root_depth = joints_3d[0][2];
         let frame = self.crop_frame(&camera, root_depth)?;
-        let crop_verts = frame.points_to_map(&ws.cam_verts).map_err(|e| SynthError::Config(format!("crop frame: {e}")))?;
-        let map = self.mapper.render(&crop_verts).map_err(|e| SynthError::Config(format!("position map: {e}")))?;
+        let crop_verts = frame
+            .points_to_map(&ws.cam_verts)
+            .map_err(|e| SynthError::Config(format!("crop frame: {e}")))?;
+        let map = self
+            .mapper
+            .render(&crop_verts)
+            .map_err(|e| SynthError::Config(format!("position map: {e}")))?;
 
         let rig_name = model.rigs[sampled.rig].name.clone();
         Ok(Sample {

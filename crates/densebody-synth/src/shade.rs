@@ -30,17 +30,33 @@ impl Lights {
         let mut colours = Vec::with_capacity(n);
         for i in 0..n {
             let d = if i == 0 {
-                [rng.random_range(-1f32..1.0), rng.random_range(-1f32..0.1), rng.random_range(-1f32..-0.2)]
+                [
+                    rng.random_range(-1f32..1.0),
+                    rng.random_range(-1f32..0.1),
+                    rng.random_range(-1f32..-0.2),
+                ]
             } else {
-                [rng.random_range(-1f32..1.0), rng.random_range(-1f32..0.5), rng.random_range(-1f32..1.0)]
+                [
+                    rng.random_range(-1f32..1.0),
+                    rng.random_range(-1f32..0.5),
+                    rng.random_range(-1f32..1.0),
+                ]
             };
             dirs.push(normalize(d));
             let warm = rng.random_range(-0.15f32..0.15);
-            let power = if i == 0 { rng.random_range(0.6f32..1.1) } else { rng.random_range(0.1f32..0.5) };
+            let power = if i == 0 {
+                rng.random_range(0.6f32..1.1)
+            } else {
+                rng.random_range(0.1f32..0.5)
+            };
             colours.push([power * (1.0 + warm), power, power * (1.0 - warm)]);
         }
         let amb = rng.random_range(0.15f32..0.45);
-        let tint = [rng.random_range(0.85f32..1.15), 1.0, rng.random_range(0.85f32..1.15)];
+        let tint = [
+            rng.random_range(0.85f32..1.15),
+            1.0,
+            rng.random_range(0.85f32..1.15),
+        ];
         Lights {
             dirs,
             colours,
@@ -55,9 +71,20 @@ pub fn vertex_normals(verts: &[[f32; 3]], faces: &[[u32; 3]], out: &mut Vec<[f32
     out.clear();
     out.resize(verts.len(), [0.0; 3]);
     for f in faces {
-        let (a, b, c) = (verts[f[0] as usize], verts[f[1] as usize], verts[f[2] as usize]);
-        let (u, v) = ([b[0] - a[0], b[1] - a[1], b[2] - a[2]], [c[0] - a[0], c[1] - a[1], c[2] - a[2]]);
-        let n = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
+        let (a, b, c) = (
+            verts[f[0] as usize],
+            verts[f[1] as usize],
+            verts[f[2] as usize],
+        );
+        let (u, v) = (
+            [b[0] - a[0], b[1] - a[1], b[2] - a[2]],
+            [c[0] - a[0], c[1] - a[1], c[2] - a[2]],
+        );
+        let n = [
+            u[1] * v[2] - u[2] * v[1],
+            u[2] * v[0] - u[0] * v[2],
+            u[0] * v[1] - u[1] * v[0],
+        ];
         for &i in f {
             let o = &mut out[i as usize];
             o[0] += n[0];

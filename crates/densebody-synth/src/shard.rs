@@ -64,7 +64,7 @@ fn maps_header(n: u64, m: usize, first: u64) -> Vec<u8> {
     .to_string();
     let mut h = json.into_bytes();
     // Pad so the data starts 8-byte aligned (as the safetensors crate does).
-    while (h.len() + 8) % 8 != 0 {
+    while !(h.len() + 8).is_multiple_of(8) {
         h.push(b' ');
     }
     let mut out = (h.len() as u64).to_le_bytes().to_vec();
@@ -93,7 +93,11 @@ struct OpenShard {
 impl ShardWriter {
     /// Starts a dataset of `index.count` samples in `dir` (created if missing), with at
     /// most `shard_size` samples per shard. `index.shards` is filled as shards finish.
-    pub fn create(dir: &Path, shard_size: u64, mut index: DatasetIndex) -> Result<Self, SynthError> {
+    pub fn create(
+        dir: &Path,
+        shard_size: u64,
+        mut index: DatasetIndex,
+    ) -> Result<Self, SynthError> {
         if shard_size == 0 {
             return Err(SynthError::Config("shard size must be at least 1".into()));
         }
@@ -120,7 +124,8 @@ impl ShardWriter {
         let expected = self.shard_size.min(self.index.count - first);
         let mp = partial.join("maps.safetensors");
         let mut maps = BufWriter::new(File::create(&mp).map_err(|e| SynthError::io(&mp, e))?);
-        maps.write_all(&maps_header(expected, self.index.map_resolution, first)).map_err(|e| SynthError::io(&mp, e))?;
+        maps.write_all(&maps_header(expected, self.index.map_resolution, first))
+            .map_err(|e| SynthError::io(&mp, e))?;
         let jp = partial.join("meta.jsonl");
         let meta = BufWriter::new(File::create(&jp).map_err(|e| SynthError::io(&jp, e))?);
         self.current = Some(OpenShard {
@@ -137,12 +142,20 @@ impl ShardWriter {
 
     /// Appends the next sample (samples must arrive in index order 0, 1, 2, ...).
     pub fn push(&mut self, sample: &Sample) -> Result<(), SynthError> {
-        let next = self.index.shards.iter().map(|s| s.count).sum::<u64>() + self.current.as_ref().map_or(0, |c| c.written);
+        let next = self.index.shards.iter().map(|s| s.count).sum::<u64>()
+            + self.current.as_ref().map_or(0, |c| c.written);
         if sample.meta.index != next || next >= self.index.count {
-            return Err(SynthError::Config(format!("sample {} pushed, expected sample {next} of {}", sample.meta.index, self.index.count)));
+            return Err(SynthError::Config(format!(
+                "sample {} pushed, expected sample {next} of {}",
+                sample.meta.index, self.index.count
+            )));
         }
-        if sample.map_resolution != self.index.map_resolution || sample.resolution != self.index.resolution {
-            return Err(SynthError::Config("sample resolution does not match the dataset".into()));
+        if sample.map_resolution != self.index.map_resolution
+            || sample.resolution != self.index.resolution
+        {
+            return Err(SynthError::Config(
+                "sample resolution does not match the dataset".into(),
+            ));
         }
         if self.current.is_none() {
             self.open_shard(next)?;
@@ -150,17 +163,24 @@ impl ShardWriter {
         let sh = self.current.as_mut().expect("shard opened above");
         let img_path = sh.partial.join("images").join(format!("{next:08}.png"));
         let mut png = Vec::new();
-        image::codecs::png::PngEncoder::new_with_quality(&mut png, image::codecs::png::CompressionType::Fast, image::codecs::png::FilterType::Sub)
-            .write_image_rgb(&sample.image, sample.resolution)
-            .map_err(|e| SynthError::invalid(&img_path, format!("PNG encode failed: {e}")))?;
+        image::codecs::png::PngEncoder::new_with_quality(
+            &mut png,
+            image::codecs::png::CompressionType::Fast,
+            image::codecs::png::FilterType::Sub,
+        )
+        .write_image_rgb(&sample.image, sample.resolution)
+        .map_err(|e| SynthError::invalid(&img_path, format!("PNG encode failed: {e}")))?;
         std::fs::write(&img_path, &png).map_err(|e| SynthError::io(&img_path, e))?;
         let mut buf = Vec::with_capacity(sample.map.len() * 2);
         for &v in &sample.map {
             buf.extend_from_slice(&half::f16::from_f32(v).to_le_bytes());
         }
         let mp = sh.partial.join("maps.safetensors");
-        sh.maps.write_all(&buf).map_err(|e| SynthError::io(&mp, e))?;
-        let line = serde_json::to_string(&sample.meta).map_err(|e| SynthError::Config(format!("metadata: {e}")))?;
+        sh.maps
+            .write_all(&buf)
+            .map_err(|e| SynthError::io(&mp, e))?;
+        let line = serde_json::to_string(&sample.meta)
+            .map_err(|e| SynthError::Config(format!("metadata: {e}")))?;
         let jp = sh.partial.join("meta.jsonl");
         writeln!(sh.meta, "{line}").map_err(|e| SynthError::io(&jp, e))?;
         sh.written += 1;
@@ -171,9 +191,15 @@ impl ShardWriter {
     }
 
     fn close_shard(&mut self) -> Result<(), SynthError> {
-        let Some(mut sh) = self.current.take() else { return Ok(()) };
-        sh.maps.flush().map_err(|e| SynthError::io(sh.partial.join("maps.safetensors"), e))?;
-        sh.meta.flush().map_err(|e| SynthError::io(sh.partial.join("meta.jsonl"), e))?;
+        let Some(mut sh) = self.current.take() else {
+            return Ok(());
+        };
+        sh.maps
+            .flush()
+            .map_err(|e| SynthError::io(sh.partial.join("maps.safetensors"), e))?;
+        sh.meta
+            .flush()
+            .map_err(|e| SynthError::io(sh.partial.join("meta.jsonl"), e))?;
         drop(sh.maps);
         drop(sh.meta);
         let done = self.dir.join(&sh.name);
@@ -191,15 +217,20 @@ impl ShardWriter {
     }
 
     fn write_index(&self) -> Result<(), SynthError> {
-        let json = serde_json::to_vec_pretty(&self.index).map_err(|e| SynthError::Config(format!("index: {e}")))?;
+        let json = serde_json::to_vec_pretty(&self.index)
+            .map_err(|e| SynthError::Config(format!("index: {e}")))?;
         write_atomic(&self.dir.join("index.json"), &json)
     }
 
     /// Finishes the dataset; fails if fewer samples than announced were pushed.
     pub fn finish(mut self) -> Result<DatasetIndex, SynthError> {
-        let pushed = self.index.shards.iter().map(|s| s.count).sum::<u64>() + self.current.as_ref().map_or(0, |c| c.written);
+        let pushed = self.index.shards.iter().map(|s| s.count).sum::<u64>()
+            + self.current.as_ref().map_or(0, |c| c.written);
         if pushed != self.index.count {
-            return Err(SynthError::Config(format!("dataset announced {} samples, {pushed} were written", self.index.count)));
+            return Err(SynthError::Config(format!(
+                "dataset announced {} samples, {pushed} were written",
+                self.index.count
+            )));
         }
         self.close_shard()?;
         self.write_index()?;
@@ -214,7 +245,12 @@ trait WriteRgb {
 impl<W: Write> WriteRgb for image::codecs::png::PngEncoder<W> {
     fn write_image_rgb(self, rgb: &[u8], side: usize) -> image::ImageResult<()> {
         use image::ImageEncoder;
-        self.write_image(rgb, side as u32, side as u32, image::ExtendedColorType::Rgb8)
+        self.write_image(
+            rgb,
+            side as u32,
+            side as u32,
+            image::ExtendedColorType::Rgb8,
+        )
     }
 }
 
@@ -231,9 +267,13 @@ impl ShardReader {
     pub fn open(dir: &Path) -> Result<Self, SynthError> {
         let path = dir.join("index.json");
         let text = std::fs::read_to_string(&path).map_err(|e| SynthError::io(&path, e))?;
-        let index: DatasetIndex = serde_json::from_str(&text).map_err(|e| SynthError::invalid(&path, format!("not a dataset index: {e}")))?;
+        let index: DatasetIndex = serde_json::from_str(&text)
+            .map_err(|e| SynthError::invalid(&path, format!("not a dataset index: {e}")))?;
         if index.format != FORMAT {
-            return Err(SynthError::invalid(&path, format!("format '{}', expected '{FORMAT}'", index.format)));
+            return Err(SynthError::invalid(
+                &path,
+                format!("format '{}', expected '{FORMAT}'", index.format),
+            ));
         }
         Ok(ShardReader {
             dir: dir.to_path_buf(),
@@ -263,21 +303,45 @@ impl ShardReader {
             .iter()
             .enumerate()
             .find(|(_, s)| i >= s.first && i < s.first + s.count)
-            .ok_or_else(|| SynthError::Config(format!("sample {i} is not in the dataset ({} samples)", self.len())))?;
+            .ok_or_else(|| {
+                SynthError::Config(format!(
+                    "sample {i} is not in the dataset ({} samples)",
+                    self.len()
+                ))
+            })?;
         let sh = sh.clone();
         let sdir = self.dir.join(&sh.name);
         let local = (i - sh.first) as usize;
-        let meta = self.meta(si, &sdir)?.get(local).cloned().ok_or_else(|| SynthError::invalid(sdir.join("meta.jsonl"), format!("no line for sample {i}")))?;
+        let meta = self.meta(si, &sdir)?.get(local).cloned().ok_or_else(|| {
+            SynthError::invalid(sdir.join("meta.jsonl"), format!("no line for sample {i}"))
+        })?;
         if meta.index != i {
-            return Err(SynthError::invalid(sdir.join("meta.jsonl"), format!("line {local} holds sample {}, expected {i}", meta.index)));
+            return Err(SynthError::invalid(
+                sdir.join("meta.jsonl"),
+                format!("line {local} holds sample {}, expected {i}", meta.index),
+            ));
         }
         let img_path = sdir.join("images").join(format!("{i:08}.png"));
-        let img = image::open(&img_path).map_err(|e| SynthError::invalid(&img_path, format!("cannot read image: {e}")))?.into_rgb8();
+        let img = image::open(&img_path)
+            .map_err(|e| SynthError::invalid(&img_path, format!("cannot read image: {e}")))?
+            .into_rgb8();
         let res = self.index.resolution;
         if img.width() as usize != res || img.height() as usize != res {
-            return Err(SynthError::invalid(&img_path, format!("image is {}x{}, expected {res}x{res}", img.width(), img.height())));
+            return Err(SynthError::invalid(
+                &img_path,
+                format!(
+                    "image is {}x{}, expected {res}x{res}",
+                    img.width(),
+                    img.height()
+                ),
+            ));
         }
-        let map = read_map(&sdir.join("maps.safetensors"), local, sh.count, self.index.map_resolution)?;
+        let map = read_map(
+            &sdir.join("maps.safetensors"),
+            local,
+            sh.count,
+            self.index.map_resolution,
+        )?;
         Ok(Sample {
             image: img.into_raw(),
             resolution: res,
@@ -294,7 +358,10 @@ impl ShardReader {
             let mut v = Vec::new();
             for (n, line) in BufReader::new(f).lines().enumerate() {
                 let line = line.map_err(|e| SynthError::io(&path, e))?;
-                v.push(serde_json::from_str(&line).map_err(|e| SynthError::invalid(&path, format!("line {}: {e}", n + 1)))?);
+                v.push(
+                    serde_json::from_str(&line)
+                        .map_err(|e| SynthError::invalid(&path, format!("line {}: {e}", n + 1)))?,
+                );
             }
             self.cached = Some((si, v));
         }
@@ -313,15 +380,30 @@ fn read_map(path: &Path, local: usize, count: u64, m: usize) -> Result<Vec<f32>,
     }
     let mut h = vec![0u8; hlen as usize];
     f.read_exact(&mut h).map_err(|e| SynthError::io(path, e))?;
-    let header: serde_json::Value = serde_json::from_slice(&h).map_err(|e| SynthError::invalid(path, format!("bad safetensors header: {e}")))?;
+    let header: serde_json::Value = serde_json::from_slice(&h)
+        .map_err(|e| SynthError::invalid(path, format!("bad safetensors header: {e}")))?;
     let t = &header["maps"];
-    let shape: Vec<u64> = t["shape"].as_array().map(|a| a.iter().filter_map(|v| v.as_u64()).collect()).unwrap_or_default();
+    let shape: Vec<u64> = t["shape"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|v| v.as_u64()).collect())
+        .unwrap_or_default();
     if t["dtype"] != "F16" || shape != [count, m as u64, m as u64, 3] {
-        return Err(SynthError::invalid(path, format!("tensor 'maps' is {} {:?}, expected F16 [{count}, {m}, {m}, 3]", t["dtype"], shape)));
+        return Err(SynthError::invalid(
+            path,
+            format!(
+                "tensor 'maps' is {} {:?}, expected F16 [{count}, {m}, {m}, 3]",
+                t["dtype"], shape
+            ),
+        ));
     }
     let per = m * m * 3 * 2;
-    f.seek(SeekFrom::Start(8 + hlen + (local * per) as u64)).map_err(|e| SynthError::io(path, e))?;
+    f.seek(SeekFrom::Start(8 + hlen + (local * per) as u64))
+        .map_err(|e| SynthError::io(path, e))?;
     let mut buf = vec![0u8; per];
-    f.read_exact(&mut buf).map_err(|e| SynthError::invalid(path, format!("truncated maps data: {e}")))?;
-    Ok(buf.chunks_exact(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect())
+    f.read_exact(&mut buf)
+        .map_err(|e| SynthError::invalid(path, format!("truncated maps data: {e}")))?;
+    Ok(buf
+        .chunks_exact(2)
+        .map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32())
+        .collect())
 }

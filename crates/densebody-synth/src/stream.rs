@@ -26,9 +26,18 @@ pub struct SampleStream {
 impl SampleStream {
     /// Streams samples `start..start+count` (forever with `count = None`) of
     /// (seed, split) on `workers` threads (0 = available parallelism).
-    pub fn new(synth: Arc<Synthesizer>, seed: u64, split: Split, start: u64, count: Option<u64>, workers: usize) -> Self {
+    pub fn new(
+        synth: Arc<Synthesizer>,
+        seed: u64,
+        split: Split,
+        start: u64,
+        count: Option<u64>,
+        workers: usize,
+    ) -> Self {
         let workers = if workers == 0 {
-            std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
         } else {
             workers
         };
@@ -41,7 +50,13 @@ impl SampleStream {
         let stop = Arc::new(AtomicBool::new(false));
         let handles = (0..workers)
             .map(|_| {
-                let (synth, tx, claim, consumed, stop) = (synth.clone(), tx.clone(), claim.clone(), consumed.clone(), stop.clone());
+                let (synth, tx, claim, consumed, stop) = (
+                    synth.clone(),
+                    tx.clone(),
+                    claim.clone(),
+                    consumed.clone(),
+                    stop.clone(),
+                );
                 std::thread::spawn(move || {
                     let mut ws = Workspace::default();
                     loop {
@@ -58,7 +73,14 @@ impl SampleStream {
                             }
                             std::thread::sleep(std::time::Duration::from_micros(200));
                         }
-                        let s = synth.generate_with(SampleKey { seed, split, index: i }, &mut ws);
+                        let s = synth.generate_with(
+                            SampleKey {
+                                seed,
+                                split,
+                                index: i,
+                            },
+                            &mut ws,
+                        );
                         if tx.send((i, s)).is_err() {
                             return;
                         }

@@ -21,8 +21,18 @@ fn add(a: [f32; 3], b: [f32; 3], s: f32) -> [f32; 3] {
 
 fn skeleton() -> Vec<Bone> {
     let mut bones: Vec<Bone> = Vec::new();
-    let push = |name: &str, parent: Option<&str>, head: [f32; 3], tail: [f32; 3], radius: f32, bones: &mut Vec<Bone>| {
-        let parent = parent.map(|p| bones.iter().position(|b| b.name == p).expect("parent defined first"));
+    let push = |name: &str,
+                parent: Option<&str>,
+                head: [f32; 3],
+                tail: [f32; 3],
+                radius: f32,
+                bones: &mut Vec<Bone>| {
+        let parent = parent.map(|p| {
+            bones
+                .iter()
+                .position(|b| b.name == p)
+                .expect("parent defined first")
+        });
         bones.push(Bone {
             name: name.to_string(),
             parent,
@@ -33,20 +43,68 @@ fn skeleton() -> Vec<Bone> {
     };
     let b = &mut bones;
     push("root", None, [0.0, 0.95, 0.0], [0.0, 1.0, 0.0], 0.13, b);
-    let spine = [("spine05", 1.0), ("spine04", 1.1), ("spine03", 1.2), ("spine02", 1.3), ("spine01", 1.4)];
+    let spine = [
+        ("spine05", 1.0),
+        ("spine04", 1.1),
+        ("spine03", 1.2),
+        ("spine02", 1.3),
+        ("spine01", 1.4),
+    ];
     let mut parent = "root";
     for (name, y) in spine {
-        push(name, Some(parent), [0.0, y, 0.0], [0.0, y + 0.1, 0.0], 0.14, b);
+        push(
+            name,
+            Some(parent),
+            [0.0, y, 0.0],
+            [0.0, y + 0.1, 0.0],
+            0.14,
+            b,
+        );
         parent = name;
     }
-    push("neck01", Some("spine01"), [0.0, 1.5, 0.0], [0.0, 1.53, 0.0], 0.06, b);
-    push("neck02", Some("neck01"), [0.0, 1.53, 0.0], [0.0, 1.56, 0.0], 0.06, b);
-    push("neck03", Some("neck02"), [0.0, 1.56, 0.0], [0.0, 1.6, 0.0], 0.06, b);
-    push("head", Some("neck03"), [0.0, 1.6, 0.0], [0.0, 1.8, 0.0], 0.1, b);
+    push(
+        "neck01",
+        Some("spine01"),
+        [0.0, 1.5, 0.0],
+        [0.0, 1.53, 0.0],
+        0.06,
+        b,
+    );
+    push(
+        "neck02",
+        Some("neck01"),
+        [0.0, 1.53, 0.0],
+        [0.0, 1.56, 0.0],
+        0.06,
+        b,
+    );
+    push(
+        "neck03",
+        Some("neck02"),
+        [0.0, 1.56, 0.0],
+        [0.0, 1.6, 0.0],
+        0.06,
+        b,
+    );
+    push(
+        "head",
+        Some("neck03"),
+        [0.0, 1.6, 0.0],
+        [0.0, 1.8, 0.0],
+        0.1,
+        b,
+    );
     for (side, sx) in [("L", 1.0f32), ("R", -1.0f32)] {
         let n = |s: &str| format!("{s}.{side}");
         let m = |p: [f32; 3]| [p[0] * sx, p[1], p[2]];
-        push(&n("pelvis"), Some("root"), [0.0, 0.95, 0.0], m([0.09, 0.92, 0.0]), 0.1, b);
+        push(
+            &n("pelvis"),
+            Some("root"),
+            [0.0, 0.95, 0.0],
+            m([0.09, 0.92, 0.0]),
+            0.1,
+            b,
+        );
         let legs = [
             ("upperleg01", 0.92, 0.70, 0.08),
             ("upperleg02", 0.70, 0.50, 0.07),
@@ -55,12 +113,40 @@ fn skeleton() -> Vec<Bone> {
         ];
         let mut parent = n("pelvis");
         for (name, y0, y1, r) in legs {
-            push(&n(name), Some(&parent), m([0.09, y0, 0.0]), m([0.09, y1, 0.0]), r, b);
+            push(
+                &n(name),
+                Some(&parent),
+                m([0.09, y0, 0.0]),
+                m([0.09, y1, 0.0]),
+                r,
+                b,
+            );
             parent = n(name);
         }
-        push(&n("foot"), Some(&parent), m([0.09, 0.08, 0.0]), m([0.09, 0.02, 0.16]), 0.04, b);
-        push(&n("clavicle"), Some("spine01"), m([0.02, 1.45, 0.0]), m([0.15, 1.46, 0.0]), 0.05, b);
-        push(&n("shoulder01"), Some(&n("clavicle")), m([0.15, 1.46, 0.0]), m([0.19, 1.44, 0.0]), 0.05, b);
+        push(
+            &n("foot"),
+            Some(&parent),
+            m([0.09, 0.08, 0.0]),
+            m([0.09, 0.02, 0.16]),
+            0.04,
+            b,
+        );
+        push(
+            &n("clavicle"),
+            Some("spine01"),
+            m([0.02, 1.45, 0.0]),
+            m([0.15, 1.46, 0.0]),
+            0.05,
+            b,
+        );
+        push(
+            &n("shoulder01"),
+            Some(&n("clavicle")),
+            m([0.15, 1.46, 0.0]),
+            m([0.19, 1.44, 0.0]),
+            0.05,
+            b,
+        );
         // A-pose: upper arms ~48 degrees below horizontal, like the embedded model.
         let dir = m([0.669, -0.743, 0.0]);
         let arm = [
@@ -88,7 +174,11 @@ fn normalize(v: [f32; 3]) -> [f32; 3] {
 }
 
 fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 
 /// Linear shape directions as 3x3 maps applied to every point (so joints follow).
@@ -130,8 +220,16 @@ pub fn tube_man() -> BodyModel {
     let grid = (nb as f32).sqrt().ceil() as usize;
     let cell = 1.0 / grid as f32;
     for (bi, bone) in bones.iter().enumerate() {
-        let d = normalize([bone.tail[0] - bone.head[0], bone.tail[1] - bone.head[1], bone.tail[2] - bone.head[2]]);
-        let reference = if d[2].abs() < 0.9 { [0.0, 0.0, 1.0] } else { [1.0, 0.0, 0.0] };
+        let d = normalize([
+            bone.tail[0] - bone.head[0],
+            bone.tail[1] - bone.head[1],
+            bone.tail[2] - bone.head[2],
+        ]);
+        let reference = if d[2].abs() < 0.9 {
+            [0.0, 0.0, 1.0]
+        } else {
+            [1.0, 0.0, 0.0]
+        };
         let e1 = normalize(cross(d, reference));
         let e2 = cross(d, e1);
         let part = match bone.name.as_str() {
@@ -146,7 +244,15 @@ pub fn tube_man() -> BodyModel {
         let c0 = coords.len() as u32;
         for r in 0..=RINGS {
             let t = r as f32 / RINGS as f32;
-            let centre = add(bone.head, [bone.tail[0] - bone.head[0], bone.tail[1] - bone.head[1], bone.tail[2] - bone.head[2]], t);
+            let centre = add(
+                bone.head,
+                [
+                    bone.tail[0] - bone.head[0],
+                    bone.tail[1] - bone.head[1],
+                    bone.tail[2] - bone.head[2],
+                ],
+                t,
+            );
             for s in 0..SEGS {
                 let phi = s as f32 / SEGS as f32 * std::f32::consts::TAU;
                 let off = add([0.0; 3], e1, phi.cos() * bone.radius);
@@ -188,9 +294,30 @@ pub fn tube_man() -> BodyModel {
     let tails: Vec<[f32; 3]> = bones.iter().map(|b| b.tail).collect();
     let idx = |n: &str| bones.iter().position(|b| b.name == n).expect("known bone");
     let smpl_src = [
-        "root", "upperleg01.L", "upperleg01.R", "spine04", "lowerleg01.L", "lowerleg01.R", "spine03", "foot.L", "foot.R", "spine01",
-        "foot.L", "foot.R", "neck01", "clavicle.L", "clavicle.R", "head", "upperarm01.L", "upperarm01.R", "lowerarm01.L",
-        "lowerarm01.R", "wrist.L", "wrist.R", "wrist.L", "wrist.R",
+        "root",
+        "upperleg01.L",
+        "upperleg01.R",
+        "spine04",
+        "lowerleg01.L",
+        "lowerleg01.R",
+        "spine03",
+        "foot.L",
+        "foot.R",
+        "spine01",
+        "foot.L",
+        "foot.R",
+        "neck01",
+        "clavicle.L",
+        "clavicle.R",
+        "head",
+        "upperarm01.L",
+        "upperarm01.R",
+        "lowerarm01.L",
+        "lowerarm01.R",
+        "wrist.L",
+        "wrist.R",
+        "wrist.L",
+        "wrist.R",
     ];
     let rig = Rig {
         name: "body".into(),
@@ -221,13 +348,21 @@ pub fn tube_man() -> BodyModel {
             face_island,
             num_islands: nb,
         }),
-        part_names: ["body", "head", "hand_l", "hand_r", "foot_l", "foot_r", "cavity"].iter().map(|s| s.to_string()).collect(),
+        part_names: [
+            "body", "head", "hand_l", "hand_r", "foot_l", "foot_r", "cavity",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect(),
         vertex_part,
         mirror: None,
         rigs: vec![rig],
         fit_rig: 0,
         smpl24: JointSet {
-            names: densebody_body::SMPL24_NAMES.iter().map(|s| s.to_string()).collect(),
+            names: densebody_body::SMPL24_NAMES
+                .iter()
+                .map(|s| s.to_string())
+                .collect(),
             rig: 0,
             terms: smpl_src.iter().map(|n| vec![(idx(n), 1.0)]).collect(),
         },

@@ -25,7 +25,10 @@ fn index(s: &Synthesizer, count: u64) -> DatasetIndex {
         count,
         resolution: s.config().resolution,
         map_resolution: s.config().map_resolution,
-        joint_names: densebody_body::SMPL24_NAMES.iter().map(|n| n.to_string()).collect(),
+        joint_names: densebody_body::SMPL24_NAMES
+            .iter()
+            .map(|n| n.to_string())
+            .collect(),
         config: s.config().clone(),
         clips: vec![],
         shards: vec![],
@@ -37,13 +40,18 @@ fn write_then_read_back() {
     let s = setup();
     let dir = tempfile::tempdir().unwrap();
     let mut w = ShardWriter::create(dir.path(), 2, index(&s, 5)).unwrap();
-    let samples: Vec<Sample> = SampleStream::new(s.clone(), 3, Split::Train, 0, Some(5), 2).map(|r| r.unwrap()).collect();
+    let samples: Vec<Sample> = SampleStream::new(s.clone(), 3, Split::Train, 0, Some(5), 2)
+        .map(|r| r.unwrap())
+        .collect();
     for x in &samples {
         w.push(x).unwrap();
     }
     let idx = w.finish().unwrap();
     assert_eq!(idx.shards.len(), 3);
-    assert_eq!(idx.shards.iter().map(|s| s.count).collect::<Vec<_>>(), [2, 2, 1]);
+    assert_eq!(
+        idx.shards.iter().map(|s| s.count).collect::<Vec<_>>(),
+        [2, 2, 1]
+    );
     let bytes = std::fs::read(dir.path().join("shard-00001/maps.safetensors")).unwrap();
     let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
     let t = st.tensor("maps").unwrap();
@@ -56,7 +64,10 @@ fn write_then_read_back() {
         assert_eq!(y.image, x.image, "PNG is lossless");
         assert_eq!(y.meta, x.meta);
         for (a, b) in y.map.iter().zip(&x.map) {
-            assert!((a - b).abs() <= 2e-3 * b.abs().max(1.0), "f16 map value {a} vs {b}");
+            assert!(
+                (a - b).abs() <= 2e-3 * b.abs().max(1.0),
+                "f16 map value {a} vs {b}"
+            );
         }
     }
     assert!(r.get(5).is_err());
@@ -79,7 +90,10 @@ fn writer_and_reader_reject_bad_use_and_files() {
     assert!(err.contains("index.json"), "{err}");
     std::fs::write(bad.path().join("index.json"), "{\"format\": 1}").unwrap();
     let err = ShardReader::open(bad.path()).err().unwrap().to_string();
-    assert!(err.contains("index.json") && err.contains("not a dataset index"), "{err}");
+    assert!(
+        err.contains("index.json") && err.contains("not a dataset index"),
+        "{err}"
+    );
 
     // A truncated maps file is reported with its path.
     let good = tempfile::tempdir().unwrap();
@@ -89,6 +103,11 @@ fn writer_and_reader_reject_bad_use_and_files() {
     let maps = good.path().join("shard-00000/maps.safetensors");
     let b = std::fs::read(&maps).unwrap();
     std::fs::write(&maps, &b[..b.len() - 10]).unwrap();
-    let err = ShardReader::open(good.path()).unwrap().get(0).err().unwrap().to_string();
+    let err = ShardReader::open(good.path())
+        .unwrap()
+        .get(0)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(err.contains("maps.safetensors"), "{err}");
 }

@@ -29,7 +29,10 @@ fn projected_3d_joints_equal_2d_joints() {
             for (j3, j2) in m.joints_3d.iter().zip(&m.joints_2d) {
                 let c = &m.camera;
                 let p = [c.fx * j3[0] / j3[2] + c.cx, c.fy * j3[1] / j3[2] + c.cy];
-                assert!((p[0] - j2[0]).abs() < 1e-3 && (p[1] - j2[1]).abs() < 1e-3, "{p:?} vs {j2:?}");
+                assert!(
+                    (p[0] - j2[0]).abs() < 1e-3 && (p[1] - j2[1]).abs() < 1e-3,
+                    "{p:?} vs {j2:?}"
+                );
             }
             assert!((m.root_depth - m.joints_3d[0][2]).abs() < 1e-6);
         }
@@ -44,7 +47,11 @@ fn same_seed_same_bytes_different_seed_differs() {
     assert_eq!(a.image, b.image);
     assert_eq!(a.map, b.map);
     assert_eq!(a.meta, b.meta);
-    for other in [s.generate(6, Split::Train, 3).unwrap(), s.generate(5, Split::Train, 4).unwrap(), s.generate(5, Split::Test, 3).unwrap()] {
+    for other in [
+        s.generate(6, Split::Train, 3).unwrap(),
+        s.generate(5, Split::Train, 4).unwrap(),
+        s.generate(5, Split::Test, 3).unwrap(),
+    ] {
         assert_ne!(a.image, other.image);
         assert_ne!(a.meta.beta, other.meta.beta);
         assert_ne!(a.meta.theta, other.meta.theta);
@@ -54,13 +61,20 @@ fn same_seed_same_bytes_different_seed_differs() {
 #[test]
 fn stream_is_ordered_and_worker_count_independent() {
     let s = Arc::new(synth(small()));
-    let one: Vec<Sample> = SampleStream::new(s.clone(), 9, Split::Train, 2, Some(7), 1).map(|r| r.unwrap()).collect();
-    let three: Vec<Sample> = SampleStream::new(s.clone(), 9, Split::Train, 2, Some(7), 3).map(|r| r.unwrap()).collect();
+    let one: Vec<Sample> = SampleStream::new(s.clone(), 9, Split::Train, 2, Some(7), 1)
+        .map(|r| r.unwrap())
+        .collect();
+    let three: Vec<Sample> = SampleStream::new(s.clone(), 9, Split::Train, 2, Some(7), 3)
+        .map(|r| r.unwrap())
+        .collect();
     assert_eq!(one.len(), 7);
     for (k, (a, b)) in one.iter().zip(&three).enumerate() {
         assert_eq!(a.meta.index, 2 + k as u64);
         assert_eq!(a.image, b.image);
-        assert_eq!(a.image, s.generate(9, Split::Train, 2 + k as u64).unwrap().image);
+        assert_eq!(
+            a.image,
+            s.generate(9, Split::Train, 2 + k as u64).unwrap().image
+        );
     }
     // An endless stream can be consumed partly and dropped without hanging.
     let mut endless = SampleStream::new(s, 9, Split::Test, 0, None, 2);
@@ -84,10 +98,21 @@ fn map_resamples_to_the_posed_vertices_from_the_metadata() {
         };
         let posed = model.pose(rig, &m.beta, &pose).unwrap();
         let frame = sample_crop_frame(&m.camera, m.root_depth).unwrap();
-        let cam: Vec<[f32; 3]> = posed.vertices.iter().map(|&v| m.camera.to_camera(v)).collect();
+        let cam: Vec<[f32; 3]> = posed
+            .vertices
+            .iter()
+            .map(|&v| m.camera.to_camera(v))
+            .collect();
         let want = frame.points_to_map(&cam).unwrap();
         let got = s.mapper().resample(&x.map).unwrap();
-        let err: f32 = want.iter().zip(&got).map(|(a, b)| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()).sum::<f32>() / want.len() as f32;
+        let err: f32 = want
+            .iter()
+            .zip(&got)
+            .map(|(a, b)| {
+                ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+            })
+            .sum::<f32>()
+            / want.len() as f32;
         assert!(err < 0.01, "mean resample error {err} (crop units)");
         // The 3D joints also follow from the metadata.
         let j = model.smpl24_joints(&posed.joints);
@@ -106,7 +131,10 @@ fn test_split_shows_the_whole_body() {
         for (p, &c) in covered.iter().enumerate() {
             if c {
                 let v = &x.map[p * 3..p * 3 + 3];
-                assert!(v[0].abs() < 0.9 && v[1].abs() < 0.9, "sample {i}: surface point {v:?} near or outside the image");
+                assert!(
+                    v[0].abs() < 0.9 && v[1].abs() < 0.9,
+                    "sample {i}: surface point {v:?} near or outside the image"
+                );
             }
         }
         for j in &x.meta.joints_2d {
@@ -122,7 +150,11 @@ fn clips_are_split_disjointly() {
     let nj = model.rigs[0].joint_names.len();
     let mut frame = Pose::rest(nj);
     frame.rotations[4] = [0.5, 0.0, 0.0];
-    for (name, split) in [("walk", Split::Train), ("jump", Split::Train), ("dance", Split::Test)] {
+    for (name, split) in [
+        ("walk", Split::Train),
+        ("jump", Split::Train),
+        ("dance", Split::Test),
+    ] {
         poses.clips.push(MotionClip {
             name: name.into(),
             rig: 0,
@@ -138,7 +170,10 @@ fn clips_are_split_disjointly() {
     for i in 0..10 {
         let tr = s.generate(1, Split::Train, i).unwrap().meta.pose_source;
         let te = s.generate(1, Split::Test, i).unwrap().meta.pose_source;
-        assert!(tr.starts_with("clip:walk#") || tr.starts_with("clip:jump#"), "{tr}");
+        assert!(
+            tr.starts_with("clip:walk#") || tr.starts_with("clip:jump#"),
+            "{tr}"
+        );
         assert!(te.starts_with("clip:dance#"), "{te}");
     }
 }
@@ -148,11 +183,23 @@ fn bad_configuration_is_rejected() {
     let model = Arc::new(testmodel::tube_man());
     let poses = PoseSources::procedural_only(&model).unwrap();
     for cfg in [
-        SynthConfig { resolution: 4, ..small() },
-        SynthConfig { margin: -0.1, ..small() },
-        SynthConfig { clip_probability: 2.0, ..small() },
+        SynthConfig {
+            resolution: 4,
+            ..small()
+        },
+        SynthConfig {
+            margin: -0.1,
+            ..small()
+        },
+        SynthConfig {
+            clip_probability: 2.0,
+            ..small()
+        },
     ] {
-        assert!(matches!(Synthesizer::new(model.clone(), cfg, poses.clone()), Err(SynthError::Config(_))));
+        assert!(matches!(
+            Synthesizer::new(model.clone(), cfg, poses.clone()),
+            Err(SynthError::Config(_))
+        ));
     }
     let mut wrong = poses.clone();
     wrong.clips.push(MotionClip {
@@ -164,7 +211,10 @@ fn bad_configuration_is_rejected() {
     assert!(Synthesizer::new(model.clone(), small(), wrong).is_err());
     let mut no_uv = (*model).clone();
     no_uv.uv = None;
-    assert!(matches!(Synthesizer::new(Arc::new(no_uv), small(), poses), Err(SynthError::Model { .. })));
+    assert!(matches!(
+        Synthesizer::new(Arc::new(no_uv), small(), poses),
+        Err(SynthError::Model { .. })
+    ));
     assert!("valid".parse::<Split>().is_err());
 }
 
@@ -184,7 +234,12 @@ fn bvh_clips_retarget_and_feed_samples() {
     assert_eq!(clip.name, "knee");
     assert_eq!(clip.frames.len(), 2);
     assert_eq!(clip.rig, model.smpl24.rig);
-    let moved = |f: &Pose| f.rotations.iter().map(|r| r.iter().map(|x| x.abs()).sum::<f32>()).sum::<f32>();
+    let moved = |f: &Pose| {
+        f.rotations
+            .iter()
+            .map(|r| r.iter().map(|x| x.abs()).sum::<f32>())
+            .sum::<f32>()
+    };
     assert!(moved(&clip.frames[1]) > moved(&clip.frames[0]) + 0.5);
     let mut poses = PoseSources::procedural_only(&model).unwrap();
     poses.clips.push(clip);
@@ -193,11 +248,19 @@ fn bvh_clips_retarget_and_feed_samples() {
         ..small()
     };
     let s = Synthesizer::new(model.clone(), cfg, poses).unwrap();
-    assert!(s.generate(0, Split::Test, 0).unwrap().meta.pose_source.starts_with("clip:knee#"));
+    assert!(s
+        .generate(0, Split::Test, 0)
+        .unwrap()
+        .meta
+        .pose_source
+        .starts_with("clip:knee#"));
     // A broken file is reported with its path.
     let bad = dir.path().join("bad.bvh");
     std::fs::write(&bad, "HIERARCHY\nROOT\n").unwrap();
-    let err = clips::load_bvh_clip(&bad, &model, Split::Train, 0.1).err().unwrap().to_string();
+    let err = clips::load_bvh_clip(&bad, &model, Split::Train, 0.1)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(err.contains("bad.bvh"), "{err}");
 }
 
@@ -205,13 +268,21 @@ fn bvh_clips_retarget_and_feed_samples() {
 fn packaged_cmu_clips_on_the_default_model() {
     let paths = clips::builtin_clip_paths();
     if paths.len() < 2 {
-        assert!(std::env::var("CI").as_deref() != Ok("true"), "CI must install assimp-testmodels (CMU clips)");
-        eprintln!("skipped: assimp-testmodels not installed ({})", clips::CMU_DIR);
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "CI must install assimp-testmodels (CMU clips)"
+        );
+        eprintln!(
+            "skipped: assimp-testmodels not installed ({})",
+            clips::CMU_DIR
+        );
         return;
     }
     let model = densebody_body::default_model().unwrap();
     let loaded = clips::builtin_clips(&model).unwrap();
     assert_eq!(loaded.len(), 2);
-    assert!(loaded.iter().all(|c| c.frames.len() > 100 && c.rig == model.smpl24.rig));
+    assert!(loaded
+        .iter()
+        .all(|c| c.frames.len() > 100 && c.rig == model.smpl24.rig));
     assert_ne!(loaded[0].split, loaded[1].split);
 }
