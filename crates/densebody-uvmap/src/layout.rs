@@ -25,9 +25,9 @@ pub enum Layout {
 pub const DEFAULT_LAYOUT: Layout = Layout::Native;
 
 /// Island weights of the repack: relative UV area per surface area. The
-/// default (all 1: uniform texel density) measured best of those tried
-/// (docs/uvmap.md); the largest island keeps its scale and the others then
-/// grow into the space left, so the weights only rank the smaller islands.
+/// default measured best of a small grid (docs/uvmap.md); the largest island
+/// keeps its scale and the others then grow into the space left, so the
+/// weights only rank the smaller islands.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RepackWeights {
     /// Torso, arms, legs (and any unclassified island).
@@ -45,8 +45,8 @@ impl Default for RepackWeights {
         RepackWeights {
             body: 1.0,
             head: 1.0,
-            hand: 1.0,
-            foot: 1.0,
+            hand: 0.5,
+            foot: 0.6,
         }
     }
 }
