@@ -1,0 +1,204 @@
+//! `densebody synth` end to end: shards, determinism, preview, bench, errors.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_densebody"))
+        .arg("synth")
+        .args(args)
+        .output()
+        .expect("run densebody")
+}
+
+fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push((
+                    p.strip_prefix(dir).unwrap().display().to_string(),
+                    std::fs::read(&p).unwrap(),
+                ));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn writes_shards_preview_and_json() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("ds");
+    let d = dir.to_str().unwrap();
+    let o = run(&[
+        "-o",
+        d,
+        "--count",
+        "6",
+        "--seed",
+        "3",
+        "--resolution",
+        "64",
+        "--shard-size",
+        "4",
+        "--preview",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(summary["count"], 6);
+    assert_eq!(summary["shards"], 2);
+    let index: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("index.json")).unwrap()).unwrap();
+    assert_eq!(index["format"], "densebody-synth/1");
+    assert_eq!(index["map_resolution"], 64);
+    assert_eq!(index["joint_names"].as_array().unwrap().len(), 24);
+    let meta = std::fs::read_to_string(dir.join("shard-00001/meta.jsonl")).unwrap();
+    assert_eq!(meta.lines().count(), 2);
+    let first: serde_json::Value = serde_json::from_str(meta.lines().next().unwrap()).unwrap();
+    assert_eq!(first["index"], 4);
+    assert_eq!(first["joints_2d"].as_array().unwrap().len(), 24);
+    let img = image::open(dir.join("shard-00000/images/00000003.png")).unwrap();
+    assert_eq!((img.width(), img.height()), (64, 64));
+    let sheet = image::open(dir.join("preview.png")).unwrap();
+    assert!(sheet.width() >= 2 * 64 * 4 && sheet.height() >= 2 * 64);
+    // The reader sees the same samples.
+    let mut r = densebody_synth::ShardReader::open(&dir).unwrap();
+    assert_eq!(r.len(), 6);
+    assert_eq!(r.get(5).unwrap().meta.index, 5);
+}
+
+#[test]
+fn deterministic_by_seed_for_any_job_count() {
+    let tmp = tempfile::tempdir().unwrap();
+    let base = ["--count", "5", "--resolution", "48", "--shard-size", "3"];
+    let mut outs = Vec::new();
+    for (name, seed, jobs) in [("a", "11", "1"), ("b", "11", "2"), ("c", "12", "2")] {
+        let dir = tmp.path().join(name);
+        let mut args = vec!["-o", dir.to_str().unwrap(), "--seed", seed, "--jobs", jobs];
+        args.extend(base);
+        let o = run(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        outs.push(files(&dir));
+    }
+    assert_eq!(outs[0], outs[1], "same seed, different --jobs: same bytes");
+    let maps = |f: &Vec<(String, Vec<u8>)>| {
+        f.iter()
+            .find(|(n, _)| n.ends_with("shard-00000/maps.safetensors"))
+            .unwrap()
+            .1
+            .clone()
+    };
+    assert_ne!(
+        maps(&outs[0]),
+        maps(&outs[2]),
+        "another seed gives other samples"
+    );
+}
+
+#[test]
+fn test_split_uses_held_out_clips() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("t");
+    let o = run(&[
+        "-o",
+        dir.to_str().unwrap(),
+        "--count",
+        "2",
+        "--seed",
+        "1",
+        "--split",
+        "test",
+        "--resolution",
+        "32",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let index: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("index.json")).unwrap()).unwrap();
+    assert_eq!(index["split"], "test");
+    let clips: Vec<String> = index["clips"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_str().unwrap().to_string())
+        .collect();
+    if Path::new("/usr/share/assimp/models/BVH/01_03.bvh").exists() {
+        assert_eq!(clips, ["01_03"]);
+    } else {
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "CI must install assimp-testmodels"
+        );
+        eprintln!("skipped clip check: assimp-testmodels not installed");
+    }
+}
+
+#[test]
+fn bench_prints_rate_per_core() {
+    let o = run(&[
+        "--bench",
+        "--count",
+        "4",
+        "--jobs",
+        "1",
+        "--resolution",
+        "64",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["samples"], 4);
+    assert!(r["samples_per_s_per_core"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn bad_input_and_usage_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("x");
+    let d = dir.to_str().unwrap();
+    let o = run(&["-o", d, "--count", "1", "--poses", "/no/such/walk.bvh"]);
+    assert_eq!(o.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("/no/such/walk.bvh"));
+    let bad = tmp.path().join("bad.bvh");
+    std::fs::write(&bad, "HIERARCHY\nROOT Hips\n{\n").unwrap();
+    let o = run(&["-o", d, "--count", "1", "--poses", bad.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("bad.bvh"));
+    assert_eq!(
+        run(&["-o", d, "--count", "1", "--split", "val"])
+            .status
+            .code(),
+        Some(2)
+    );
+    assert_eq!(run(&["-o", d, "--count", "0"]).status.code(), Some(2));
+    assert_eq!(
+        run(&["-o", d, "--count", "1", "--resolution", "4"])
+            .status
+            .code(),
+        Some(2)
+    );
+    // An existing dataset is kept unless --overwrite.
+    assert!(run(&["-o", d, "--count", "1", "--resolution", "32"])
+        .status
+        .success());
+    assert_eq!(
+        run(&["-o", d, "--count", "1", "--resolution", "32"])
+            .status
+            .code(),
+        Some(2)
+    );
+    assert!(
+        run(&["-o", d, "--count", "2", "--resolution", "32", "--overwrite"])
+            .status
+            .success()
+    );
+    let index: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("index.json")).unwrap()).unwrap();
+    assert_eq!(index["count"], 2);
+}
