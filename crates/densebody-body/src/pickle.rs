@@ -40,6 +40,8 @@ enum Global {
     CodecsEncode,
     CopyregReconstructor,
     Object,
+    /// `set` / `frozenset` (chumpy keeps its `_dirty_vars` in a set): a list here.
+    Set,
     Class(Class),
 }
 
@@ -89,6 +91,7 @@ fn resolve(module: &str, name: &str) -> Option<Global> {
         ("_codecs", "encode") => Global::CodecsEncode,
         ("copy_reg" | "copyreg", "_reconstructor") => Global::CopyregReconstructor,
         ("__builtin__" | "builtins", "object") => Global::Object,
+        ("__builtin__" | "builtins", "set" | "frozenset") => Global::Set,
         ("chumpy.ch", "Ch") => Global::Class(Class::Chumpy),
         ("scipy.sparse.csc" | "scipy.sparse._csc", "csc_matrix") => Global::Class(Class::Csc),
         ("scipy.sparse.csr" | "scipy.sparse._csr", "csr_matrix") => Global::Class(Class::Csr),
@@ -252,6 +255,13 @@ impl<'a> Parser<'a> {
                         .into(),
                 ),
             },
+            (Global::Set, false) => {
+                let items = match args.first() {
+                    Some(v) => self.tuple_items(v)?,
+                    None => vec![],
+                };
+                Ok(self.alloc(Obj::List(items)))
+            }
             (Global::Class(class), true) => Ok(self.alloc(Obj::Instance { class, state: None })),
             (g, _) => Err(format!(
                 "pickle calls {g:?} in a way SMPL files never do; refusing"

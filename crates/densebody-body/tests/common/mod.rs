@@ -261,7 +261,16 @@ impl Pkl {
         self.op(b')').op(0x81).memoize();
         self.op(b'}').memoize().op(b'(');
         self.text("x").ndarray(a, false);
-        self.text("_dirty_vars").op(b']').memoize();
+        // chumpy's own state: a set (REDUCE of set([...]) before protocol 4), None, a dict.
+        self.text("_dirty_vars");
+        if self.fl == Flavour::Py3Proto4 {
+            self.op(0x8f).memoize().op(b'(').text("x").op(0x90);
+        } else {
+            let m = if self.fl == Flavour::Py2 { "__builtin__" } else { "builtins" };
+            self.global(m, "set").op(b']').memoize().op(b'(').text("x").op(b'e').op(0x85).memoize().op(b'R').memoize();
+        }
+        self.text("_itr").op(b'N');
+        self.text("_depends_on_deps").op(b'}').memoize();
         self.op(b'u').op(b'b')
     }
     /// A scipy CSC matrix of a dense row-major `a`, via copy_reg._reconstructor.
