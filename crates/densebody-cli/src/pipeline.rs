@@ -74,6 +74,9 @@ impl ReconstructOptions {
 /// A fit residual (mm) above which the result is reported as poor.
 pub const POOR_RESIDUAL_MM: f64 = 40.0;
 
+/// A fit residual (mm) above which no body is taken to be in the photo (exit 3).
+pub const NO_PERSON_RESIDUAL_MM: f64 = 90.0;
+
 /// What one reconstruction produced, besides its files.
 #[derive(Debug, Clone)]
 pub struct Outcome {
@@ -328,16 +331,33 @@ impl Pipeline {
             other => anyhow::anyhow!("{other}"),
         })?;
         let targets = self.mapper.resample(&framed.map)?;
-        let fit = densebody_fit::fit_vertices_prepared(
+        let fit = match densebody_fit::fit_vertices_prepared(
             &self.fit_model,
             &targets,
             None,
             &densebody_fit::FitOptions::default(),
-        )
-        .with_context(|| format!("fitting the body model to {name} failed"))?;
+        ) {
+            Ok(f) => f,
+            // The targets are finite (checked above), so an input the fitter refuses
+            // (e.g. a mirror image) means the prediction is no body at all.
+            Err(e @ densebody_fit::FitError::Input(_)) => {
+                return Err(bad_input(format!(
+                    "no person found in {name}: the network's prediction is not a body ({e})"
+                )))
+            }
+            Err(e) => {
+                return Err(anyhow::Error::new(e)
+                    .context(format!("fitting the body model to {name} failed")))
+            }
+        };
         let residual = f64::from(fit.residual_mm);
         if !residual.is_finite() || fit.vertices_input.iter().flatten().any(|v| !v.is_finite()) {
             anyhow::bail!("the body fit for {name} diverged (non-finite result)");
+        }
+        if residual > NO_PERSON_RESIDUAL_MM {
+            return Err(bad_input(format!(
+                "no person found in {name}: no body fits the network's prediction (fit residual {residual:.0} mm, over {NO_PERSON_RESIDUAL_MM} mm)"
+            )));
         }
         let mut warnings = Vec::new();
         if residual > POOR_RESIDUAL_MM {

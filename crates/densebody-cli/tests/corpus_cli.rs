@@ -396,3 +396,77 @@ fn malformed_bvh_for_animate() {
         assert!(!out.exists(), "{name}: output left behind");
     }
 }
+
+#[test]
+fn photo_without_a_person_and_nan_predictions() {
+    use safetensors::tensor::SafeTensors;
+    let d = tempfile::tempdir().unwrap();
+    // Random weights stand in for a network that sees no person: its prediction is
+    // no body, and that is reported as such.
+    let w = d.path().join("w.safetensors");
+    random_weights(&w, 64);
+    let empty = write(
+        &d.path().join("wall.png"),
+        &png_bytes(&DynamicImage::ImageRgb8(image::RgbImage::from_pixel(
+            200,
+            150,
+            Rgb([120, 120, 120]),
+        ))),
+    );
+    let out = d.path().join("wall.glb");
+    run(&["reconstruct", s(&empty), "-o", s(&out), "--weights", s(&w)])
+        .expect(BAD_INPUT, &["no person found in", "wall.png"]);
+    assert!(!out.exists());
+    // Weights with a NaN in the head: the predicted map is NaN and is caught.
+    let bytes = std::fs::read(&w).unwrap();
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let meta = SafeTensors::read_metadata(&bytes)
+        .unwrap()
+        .1
+        .metadata()
+        .clone();
+    let mut owned: Vec<(String, safetensors::Dtype, Vec<usize>, Vec<u8>)> = Vec::new();
+    for (name, v) in st.tensors() {
+        let mut data = v.data().to_vec();
+        // The output conv's bias (3 values): NaN there makes every map pixel NaN.
+        if name.ends_with("bias") && v.shape() == [3] {
+            data[..4].copy_from_slice(&f32::NAN.to_le_bytes());
+        }
+        owned.push((name, v.dtype(), v.shape().to_vec(), data));
+    }
+    assert!(
+        owned.iter().any(|o| o.0.ends_with("bias") && o.2 == [3]),
+        "weights have an output bias"
+    );
+    let views: Vec<(String, safetensors::tensor::TensorView)> = owned
+        .iter()
+        .map(|(n, dt, sh, b)| {
+            (
+                n.clone(),
+                safetensors::tensor::TensorView::new(*dt, sh.clone(), b).unwrap(),
+            )
+        })
+        .collect();
+    let nan_w = write(
+        &d.path().join("nan.safetensors"),
+        &safetensors::serialize(views, meta).unwrap(),
+    );
+    let photo = write(&d.path().join("p.jpg"), &jpeg_bytes(&figure(64, 96)));
+    let out = d.path().join("p.glb");
+    let r = run(&[
+        "reconstruct",
+        s(&photo),
+        "-o",
+        s(&out),
+        "--weights",
+        s(&nan_w),
+    ]);
+    assert!(r.code == 1 || r.code == 3, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("NaN") || r.stderr.contains("non-finite"),
+        "{}",
+        r.stderr
+    );
+    assert!(!r.stderr.contains("panicked"));
+    assert!(!out.exists());
+}
