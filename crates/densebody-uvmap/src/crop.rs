@@ -231,3 +231,25 @@ mod tests {
         assert!(CropFrame::new(i, f.crop, 3.0).is_err());
     }
 }
+
+#[cfg(test)]
+mod proptests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn round_trip_any_frame(
+            f in 200.0f32..3000.0, aspect in 0.9f32..1.1, cx in 0.0f32..2000.0, cy in 0.0f32..2000.0,
+            x0 in -100.0f32..1500.0, y0 in -100.0f32..1500.0, w in 32.0f32..1500.0, h in 32.0f32..1500.0,
+            root in 1.0f32..10.0, px in -1.0f32..1.0, py in -1.0f32..1.0, dz in -0.5f32..0.5,
+        ) {
+            let frame = CropFrame::new(Intrinsics { fx: f, fy: f * aspect, cx, cy }, CropBox { x: x0, y: y0, width: w, height: h }, root).unwrap();
+            let p = [px * root * 0.5, py * root * 0.5, root + dz];
+            let back = frame.from_map(frame.to_map(p));
+            for k in 0..3 {
+                prop_assert!((back[k] - p[k]).abs() < 1e-4 * root, "{:?} -> {:?}", p, back);
+            }
+        }
+    }
+}

@@ -117,7 +117,9 @@ fn tables_are_fast_enough() {
     let raster =
         densebody_uvmap::RasterTable::build(&layout, &m.faces, m.num_vertices(), 256, 2.0).unwrap();
     let build = t.elapsed().as_secs_f64() * 1e3;
+    let t = Instant::now();
     let mapper = UvMapper::new(&m, &layout, 256).unwrap();
+    let full = t.elapsed().as_secs_f64() * 1e3;
     let verts = &sample_bodies(&m, 1, 3, 0.3).unwrap()[0];
     let mut map = vec![0.0; mapper.map_len()];
     let t = Instant::now();
@@ -131,7 +133,10 @@ fn tables_are_fast_enough() {
     }
     let resample = t.elapsed().as_secs_f64() * 1e3 / 20.0;
     eprintln!("256^2: raster build {build:.1} ms, render {render:.3} ms, resample {resample:.3} ms, coverage {:.3}", raster.coverage());
-    eprintln!("stats {:?}", mapper.stats);
+    eprintln!(
+        "stats {:?}; UvMapper::new (table + taps + flip) {full:.1} ms",
+        mapper.stats
+    );
     // Budgets (issue 3) with slack for a shared, noisy 2-core machine.
     assert!(build < 300.0 && render < 3.0 && resample < 6.0);
     let _ = Layout::Native;
