@@ -1,9 +1,177 @@
-//! `densebody bench`.
+//! `densebody bench`: timings of the CPU network path.
+
+use anyhow::Context;
+use densebody_net::{Adam, DenseBodyNet, NetConfig, Tensor};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::time::Instant;
 
 /// Arguments of `densebody bench`.
 #[derive(clap::Args)]
-pub struct Args {}
+#[command(after_help = "Examples:\n  densebody bench net\n  densebody bench net --resolution 128 --batch 16 --train --json")]
+pub struct Args {
+    #[command(subcommand)]
+    what: What,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`densebody bench` is not implemented yet")
+#[derive(clap::Subcommand)]
+enum What {
+    /// The DenseBody network: inference (BN folded) or a full training step
+    /// (forward, MSE gradient, backward, Adam).
+    #[command(after_help = "Example:\n  densebody bench net --resolution 256 --batch 1,8 --reps 10")]
+    Net(NetArgs),
+}
+
+#[derive(clap::Args)]
+struct NetArgs {
+    /// Input (= output) resolution, a multiple of 32.
+    #[arg(long, default_value_t = 256)]
+    resolution: usize,
+    /// Batch sizes, comma separated.
+    #[arg(long, value_delimiter = ',', default_value = "1")]
+    batch: Vec<usize>,
+    /// Time a training step instead of inference.
+    #[arg(long)]
+    train: bool,
+    /// Timed repeats per batch size.
+    #[arg(long, default_value_t = 5)]
+    reps: usize,
+    /// Untimed warm-up runs per batch size.
+    #[arg(long, default_value_t = 1)]
+    warmup: usize,
+    /// Print one JSON object per batch size.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    match args.what {
+        What::Net(a) => bench_net(a),
+    }
+}
+
+/// Deterministic pseudo-random input in [-1, 1).
+fn input(n: usize, r: usize, seed: u64) -> Tensor {
+    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let data = (0..n * r * r * 3)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+        })
+        .collect();
+    Tensor { n, h: r, w: r, c: 3, data }
+}
+
+/// Peak resident memory (VmHWM) in MiB, and a reset of it (Linux only).
+fn peak_rss_mb() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+fn reset_peak_rss() {
+    // "5" resets the peak RSS counter; harmless where unsupported.
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
+fn bench_net(a: NetArgs) -> anyhow::Result<()> {
+    if a.resolution == 0 || !a.resolution.is_multiple_of(32) {
+        anyhow::bail!("--resolution must be a positive multiple of 32, got {}", a.resolution);
+    }
+    if a.batch.is_empty() || a.batch.contains(&0) || a.reps == 0 {
+        anyhow::bail!("--batch needs positive sizes and --reps must be at least 1");
+    }
+    let r = a.resolution;
+    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let pb = ProgressBar::with_draw_target(
+        Some(((a.warmup + a.reps) * a.batch.len()) as u64),
+        ProgressDrawTarget::stderr(),
+    );
+    pb.set_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len}").context("progress style")?);
+    for &n in &a.batch {
+        reset_peak_rss();
+        let mut net = DenseBodyNet::new(NetConfig { resolution: r, ..Default::default() }, 0)?;
+        let x = input(n, r, 1);
+        let macs_per_image = if a.train { net.train_macs(r, r) } else { net.forward_macs(r, r) };
+        let mode = if a.train { "train" } else { "infer" };
+        pb.set_message(format!("{mode} batch {n}"));
+        let mut times = Vec::with_capacity(a.reps);
+        if a.train {
+            let target = input(n, r, 2);
+            let mut adam = Adam::new(1e-4);
+            let mut grad = Tensor::zeros(n, r, r, 3);
+            for i in 0..a.warmup + a.reps {
+                let t0 = Instant::now();
+                net.zero_grad();
+                let y = net.forward_train(&x)?;
+                let scale = 2.0 / y.len() as f32;
+                for ((g, y), t) in grad.data.iter_mut().zip(&y.data).zip(&target.data) {
+                    *g = scale * (y - t);
+                }
+                net.backward(&grad)?;
+                adam.step(&mut net.params_and_grads())?;
+                if i >= a.warmup {
+                    times.push(t0.elapsed().as_secs_f64());
+                }
+                pb.inc(1);
+            }
+        } else {
+            let inf = net.to_inference();
+            drop(net);
+            for i in 0..a.warmup + a.reps {
+                let t0 = Instant::now();
+                let y = inf.run(&x)?;
+                std::hint::black_box(&y);
+                if i >= a.warmup {
+                    times.push(t0.elapsed().as_secs_f64());
+                }
+                pb.inc(1);
+            }
+        }
+        let mut sorted = times.clone();
+        sorted.sort_by(f64::total_cmp);
+        let min = sorted[0];
+        let med = if sorted.len() % 2 == 1 {
+            sorted[sorted.len() / 2]
+        } else {
+            0.5 * (sorted[sorted.len() / 2 - 1] + sorted[sorted.len() / 2])
+        };
+        let flop = 2.0 * macs_per_image as f64 * n as f64;
+        let peak = peak_rss_mb();
+        tracing::info!(mode, batch = n, min_ms = min * 1e3, "bench done");
+        if a.json {
+            let v = serde_json::json!({
+                "fw": "densebody",
+                "mode": mode,
+                "resolution": r,
+                "batch": n,
+                "threads": threads,
+                "min_ms": min * 1e3,
+                "median_ms": med * 1e3,
+                "images_per_s_min": n as f64 / min,
+                "images_per_s_median": n as f64 / med,
+                "gflops_min": flop / min / 1e9,
+                "gflops_median": flop / med / 1e9,
+                "peak_rss_mb": peak,
+                "times_ms": times.iter().map(|t| t * 1e3).collect::<Vec<_>>(),
+            });
+            pb.suspend(|| println!("{v}"));
+        } else {
+            pb.suspend(|| {
+                println!(
+                    "{mode} {r}x{r} batch {n}: min {:.1} ms, median {:.1} ms, {:.2} img/s (median {:.2}), {:.0} GFLOP/s, peak RSS {}",
+                    min * 1e3,
+                    med * 1e3,
+                    n as f64 / min,
+                    n as f64 / med,
+                    flop / min / 1e9,
+                    peak.map(|p| format!("{p:.0} MiB")).unwrap_or_else(|| "n/a".into())
+                )
+            });
+        }
+    }
+    pb.finish_and_clear();
+    Ok(())
 }

@@ -176,8 +176,16 @@ fn im2col(g: &ConvGeom, x: &[f32], b: usize, oh0: usize, oh1: usize, a: &mut [f3
     for oh in oh0..oh1 {
         for ow in 0..g.wo {
             let row = &mut a[((oh - oh0) * g.wo + ow) * kd..][..kd];
+            let iw0 = (ow * g.stride) as isize - g.pad as isize;
+            let inner = iw0 >= 0 && iw0 + g.k as isize <= lw && up == 1;
             for ki in 0..g.k {
                 let ih = (oh * g.stride + ki) as isize - g.pad as isize;
+                if inner && ih >= 0 && ih < lh {
+                    // The whole kernel row is one contiguous NHWC run.
+                    let src = (ih as usize * g.w + iw0 as usize) * cin;
+                    row[ki * g.k * cin..(ki + 1) * g.k * cin].copy_from_slice(&img[src..src + g.k * cin]);
+                    continue;
+                }
                 for kj in 0..g.k {
                     let iw = (ow * g.stride + kj) as isize - g.pad as isize;
                     let dst = &mut row[(ki * g.k + kj) * cin..][..cin];
@@ -191,6 +199,109 @@ fn im2col(g: &ConvGeom, x: &[f32], b: usize, oh0: usize, oh1: usize, a: &mut [f3
             }
         }
     }
+}
+
+/// Whether the whole im2col matrix is small enough, and the problem too thin in
+/// rows, to do it in one piece.
+fn use_full(g: &ConvGeom) -> bool {
+    g.rows() <= 2048 && g.rows() * g.kdim() <= 1 << 22
+}
+
+/// im2col of the whole batch, parallel over output rows.
+fn full_im2col(g: &ConvGeom, x: &[f32], a: &mut [f32]) {
+    let row = g.wo * g.kdim();
+    a.par_chunks_mut(row).enumerate().for_each(|(r, chunk)| {
+        let (b, oh) = (r / g.ho, r % g.ho);
+        im2col(g, x, b, oh, oh + 1, chunk);
+    });
+}
+
+/// `y = a * w` (`a`: m x k, `w`: k x n), with a dot-product kernel when n is tiny
+/// (the 3-channel head), where a GEMM wastes most of its register tile.
+fn small_or_gemm(m: usize, n: usize, k: usize, a: &[f32], w: &[f32], y: &mut [f32], parallel: bool) {
+    if n > 4 {
+        gemm(m, n, k, Mat::rows(a, k), Mat::rows(w, n), y, n, false, parallel);
+        return;
+    }
+    let mut wt = vec![0f32; n * k];
+    for kk in 0..k {
+        for o in 0..n {
+            wt[o * k + kk] = w[kk * n + o];
+        }
+    }
+    let rows = |ys: &mut [f32], r0: usize| {
+        for (i, yr) in ys.chunks_exact_mut(n).enumerate() {
+            let ar = &a[(r0 + i) * k..(r0 + i + 1) * k];
+            for (o, v) in yr.iter_mut().enumerate() {
+                *v = dot(ar, &wt[o * k..(o + 1) * k]);
+            }
+        }
+    };
+    if parallel {
+        y.par_chunks_mut(256 * n).enumerate().for_each(|(i, ys)| rows(ys, i * 256));
+    } else {
+        rows(y, 0);
+    }
+}
+
+/// `gw (k x n) += a^T * gy` (`a`: m x k, `gy`: m x n).
+fn wgrad(m: usize, n: usize, k: usize, a: &[f32], gy: &[f32], gw: &mut [f32], parallel: bool) {
+    if n > 4 {
+        gemm(k, n, m, Mat::trans(a, k), Mat::rows(gy, n), gw, n, true, parallel);
+        return;
+    }
+    // Tiny n: accumulate transposed (n x k) with vectorised axpys.
+    let mut t = vec![0f32; n * k];
+    for r in 0..m {
+        let ar = &a[r * k..(r + 1) * k];
+        for o in 0..n {
+            let s = gy[r * n + o];
+            t[o * k..(o + 1) * k].iter_mut().zip(ar).for_each(|(t, a)| *t += s * a);
+        }
+    }
+    for kk in 0..k {
+        for o in 0..n {
+            gw[kk * n + o] += t[o * k + kk];
+        }
+    }
+}
+
+/// `d (m x k) = gy * w^T` (`gy`: m x n, `w`: k x n).
+fn dgrad(m: usize, n: usize, k: usize, gy: &[f32], w: &[f32], d: &mut [f32], parallel: bool) {
+    if n > 4 {
+        gemm(m, k, n, Mat::rows(gy, n), Mat::trans(w, n), d, k, false, parallel);
+        return;
+    }
+    let mut wt = vec![0f32; n * k];
+    for kk in 0..k {
+        for o in 0..n {
+            wt[o * k + kk] = w[kk * n + o];
+        }
+    }
+    for (r, dr) in d[..m * k].chunks_exact_mut(k).enumerate() {
+        dr.fill(0.0);
+        for o in 0..n {
+            let s = gy[r * n + o];
+            dr.iter_mut().zip(&wt[o * k..(o + 1) * k]).for_each(|(d, w)| *d += s * w);
+        }
+    }
+}
+
+/// Dot product with 16 independent accumulators (vectorises without fast-math).
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0f32; 16];
+    let (ca, cb) = (a.chunks_exact(16), b.chunks_exact(16));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for i in 0..16 {
+            acc[i] += x[i] * y[i];
+        }
+    }
+    let mut s: f32 = acc.iter().sum();
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
 }
 
 /// Adds the columns `d` (rows of output rows `oh0..oh1`, image `b`) back into `gx`.
@@ -248,19 +359,17 @@ pub fn conv_forward(g: &ConvGeom, x: &[f32], w: &[f32], ep: &Epilogue, y: &mut [
             .for_each(|(i, t)| ep.apply(t, i * g.cout * 256, g.cout));
         return;
     }
-    let (even, odd) = plan(g, 1);
-    let units: Vec<Unit> = even.into_iter().chain(odd).collect();
-    if units.len() < threads() {
-        // Too few bands to split: one im2col, one multi-threaded GEMM.
+    if use_full(g) {
+        // Few output rows (deep layers, small batches): one im2col, then a GEMM
+        // split over the output channels.
         let a = grow(&mut ws.bufs[0].a, g.rows() * kd);
-        for b in 0..g.n {
-            let per = g.ho * g.wo * kd;
-            im2col(g, x, b, 0, g.ho, &mut a[b * per..(b + 1) * per]);
-        }
-        gemm(g.rows(), g.cout, kd, Mat::rows(a, kd), Mat::rows(w, g.cout), y, g.cout, false, true);
+        full_im2col(g, x, a);
+        small_or_gemm(g.rows(), g.cout, kd, a, w, y, true);
         ep.apply(y, 0, g.cout);
         return;
     }
+    let (even, odd) = plan(g, 1);
+    let units: Vec<Unit> = even.into_iter().chain(odd).collect();
     let yp = SyncPtr(y.as_mut_ptr());
     run_units(&mut ws.bufs, &units, |tb, u| {
         let m = (u.oh1 - u.oh0) * g.wo;
@@ -269,7 +378,7 @@ pub fn conv_forward(g: &ConvGeom, x: &[f32], w: &[f32], ep: &Epilogue, y: &mut [
         let off = ((u.b * g.ho) + u.oh0) * g.wo * g.cout;
         // SAFETY: bands cover disjoint output rows.
         let yt = unsafe { yp.slice(off, m * g.cout) };
-        gemm(m, g.cout, kd, Mat::rows(a, kd), Mat::rows(w, g.cout), yt, g.cout, false, false);
+        small_or_gemm(m, g.cout, kd, a, w, yt, false);
         ep.apply(yt, off, g.cout);
     });
 }
@@ -307,28 +416,27 @@ pub fn conv_backward(
         }
         return;
     }
-    let (even, odd) = plan(g, g.k + g.up);
-    if even.len() + odd.len() < threads() {
+    if use_full(g) {
         let m = g.rows();
         let tb = &mut ws.bufs[0];
         let a = grow(&mut tb.a, m * kd);
-        let per = g.ho * g.wo * kd;
-        for b in 0..g.n {
-            im2col(g, x, b, 0, g.ho, &mut a[b * per..(b + 1) * per]);
-        }
-        gemm(kd, g.cout, m, Mat::trans(a, kd), Mat::rows(gy, g.cout), gw, g.cout, true, true);
+        full_im2col(g, x, a);
+        wgrad(m, g.cout, kd, a, gy, gw, true);
         if let Some(gx) = gx {
             let d = grow(&mut tb.d, m * kd);
-            gemm(m, kd, g.cout, Mat::rows(gy, g.cout), Mat::trans(w, g.cout), d, kd, false, true);
-            gx.fill(0.0);
-            let gxp = SyncPtr(gx.as_mut_ptr());
-            for b in 0..g.n {
-                // SAFETY: single-threaded here.
-                unsafe { col2im_add(g, &d[b * per..(b + 1) * per], b, 0, g.ho, gxp) };
-            }
+            dgrad(m, g.cout, kd, gy, w, d, true);
+            let per = g.ho * g.wo * kd;
+            let img = g.h * g.w * g.cin;
+            gx.par_chunks_mut(img).enumerate().for_each(|(b, gxi)| {
+                gxi.fill(0.0);
+                let p = SyncPtr(gxi.as_mut_ptr());
+                // SAFETY: each task owns its image's gradient; the band is image 0 of `p`.
+                unsafe { col2im_add(g, &d[b * per..(b + 1) * per], 0, 0, g.ho, p) };
+            });
         }
         return;
     }
+    let (even, odd) = plan(g, g.k + g.up);
     let gxp = gx.map(|gx| {
         super::par::zero(gx);
         SyncPtr(gx.as_mut_ptr())
@@ -343,10 +451,10 @@ pub fn conv_backward(
             im2col(g, x, u.b, u.oh0, u.oh1, a);
             let gyt = &gy[((u.b * g.ho) + u.oh0) * g.wo * g.cout..][..m * g.cout];
             let gwt = &mut tb.gw[..kd * g.cout];
-            gemm(kd, g.cout, m, Mat::trans(a, kd), Mat::rows(gyt, g.cout), gwt, g.cout, true, false);
+            wgrad(m, g.cout, kd, a, gyt, gwt, false);
             if let Some(gxp) = gxp {
                 let d = grow(&mut tb.d, m * kd);
-                gemm(m, kd, g.cout, Mat::rows(gyt, g.cout), Mat::trans(w, g.cout), d, kd, false, false);
+                dgrad(m, g.cout, kd, gyt, w, d, false);
                 // SAFETY: bands of one phase are >= k + up rows apart, so their
                 // input rows are disjoint; other images are disjoint anyway.
                 unsafe { col2im_add(g, d, u.b, u.oh0, u.oh1, gxp) };

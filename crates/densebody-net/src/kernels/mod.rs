@@ -7,4 +7,5 @@ pub mod conv;
 pub mod gemm;
 pub mod par;
 pub mod pool;
+pub mod ukernel;
 pub mod upsample;

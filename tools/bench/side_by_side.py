@@ -1,0 +1,97 @@
+#!/usr/bin/env python3
+"""Side-by-side CPU benchmark: `densebody bench net` vs the PyTorch reference
+(../shared/bench/torch_reference.py) in the same run, interleaved so both see the
+same machine load. Prints min / median per framework and the ratios.
+
+usage: python3 tools/bench/side_by_side.py [--torch-python PY] [--densebody BIN]
+           [--reps N] [--train-reps N] [--skip-train] [--onnx] [--json OUT]
+The torch interpreter needs torch (and onnxruntime for --onnx); default
+/tmp/annyenv/bin/python. The densebody binary defaults to target/release/densebody.
+Ratios are densebody time / torch time (< 1 means densebody is faster).
+"""
+import argparse, json, os, subprocess, sys, time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+TORCH_REF = os.path.join(os.path.dirname(ROOT), "shared", "bench", "torch_reference.py")
+
+
+def results(cmd):
+    load = os.getloadavg()[0]
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    if p.returncode != 0:
+        sys.exit(f"command failed ({p.returncode}): {' '.join(cmd)}\n{p.stderr[-2000:]}")
+    out = []
+    for line in p.stdout.splitlines():
+        line = line.strip()
+        if line.startswith("RESULT "):
+            line = line[len("RESULT "):]
+        if line.startswith("{"):
+            d = json.loads(line)
+            d["load_before"] = load
+            out.append(d)
+    if not out:
+        sys.exit(f"no results from {' '.join(cmd)}:\n{p.stdout[-2000:]}")
+    return out
+
+
+def ours(binary, mode, res, batch, reps):
+    cmd = [binary, "bench", "net", "--resolution", str(res), "--batch", str(batch), "--reps", str(reps), "--json"]
+    if mode == "train":
+        cmd.append("--train")
+    d = results(cmd)[0]
+    return dict(min=d["min_ms"] / 1e3, median=d["median_ms"] / 1e3, rss=d.get("peak_rss_mb"), load=d["load_before"])
+
+
+def torch(py, mode, res, batch, reps, variant="default"):
+    m = {"infer": "fwd", "train": "train", "onnx": "onnx"}[mode]
+    d = results([py, TORCH_REF, m, "--variant", variant, "--batch", str(batch), "--res", str(res), "--reps", str(reps)])[0]
+    return dict(min=d["min"], median=d["median"], load=d["load_before"])
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--torch-python", default="/tmp/annyenv/bin/python")
+    ap.add_argument("--densebody", default=os.path.join(ROOT, "target", "release", "densebody"))
+    ap.add_argument("--reps", type=int, default=10)
+    ap.add_argument("--train-reps", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=2, help="interleaved rounds per case")
+    ap.add_argument("--skip-train", action="store_true")
+    ap.add_argument("--onnx", action="store_true")
+    ap.add_argument("--json", help="also write all figures to this file")
+    a = ap.parse_args()
+    for f in (a.densebody, TORCH_REF, a.torch_python):
+        if not os.path.exists(f):
+            sys.exit(f"missing {f}")
+
+    cases = [("infer", 256, 1, a.reps, "default"), ("infer", 256, 1, a.reps, "cl"), ("infer", 256, 8, max(2, a.reps // 3), "default")]
+    if not a.skip_train:
+        cases += [("train", 128, 16, a.train_reps, "default"), ("train", 256, 16, a.train_reps, "default")]
+    rows = []
+    for mode, res, batch, reps, variant in cases:
+        best = {"ours": [], "torch": []}
+        for _ in range(a.rounds):
+            best["ours"].append(ours(a.densebody, mode, res, batch, reps))
+            best["torch"].append(torch(a.torch_python, mode, res, batch, reps, variant))
+        o = dict(min=min(r["min"] for r in best["ours"]), median=sorted(r["median"] for r in best["ours"])[len(best["ours"]) // 2],
+                 rss=max((r["rss"] or 0) for r in best["ours"]), load=max(r["load"] for r in best["ours"] + best["torch"]))
+        t = dict(min=min(r["min"] for r in best["torch"]), median=sorted(r["median"] for r in best["torch"])[len(best["torch"]) // 2])
+        rows.append(dict(mode=mode, res=res, batch=batch, torch_variant=variant, ours=o, torch=t,
+                         ratio_min=o["min"] / t["min"], ratio_median=o["median"] / t["median"]))
+        print(f"{mode:5} {res}^2 b{batch:<2} vs torch {variant:7}: densebody {o['min']*1e3:8.1f} / {o['median']*1e3:8.1f} ms, "
+              f"torch {t['min']*1e3:8.1f} / {t['median']*1e3:8.1f} ms (min / median), ratio {rows[-1]['ratio_min']:.2f} / "
+              f"{rows[-1]['ratio_median']:.2f}, {batch / o['min']:.2f} vs {batch / t['min']:.2f} img/s, "
+              f"densebody peak RSS {o['rss']:.0f} MiB, load <= {o['load']:.1f}", flush=True)
+    if a.onnx:
+        t = min((torch(a.torch_python, "onnx", 256, 1, a.reps) for _ in range(a.rounds)), key=lambda r: r["min"])
+        o = rows[0]["ours"]
+        print(f"infer 256^2 b1 vs onnxruntime: densebody {o['min']*1e3:.1f} ms, onnxruntime {t['min']*1e3:.1f} / {t['median']*1e3:.1f} ms, "
+              f"ratio {o['min'] / t['min']:.2f}")
+        rows.append(dict(mode="infer-onnx", res=256, batch=1, ours=o, onnx=t, ratio_min=o["min"] / t["min"]))
+    if a.json:
+        with open(a.json + ".tmp", "w") as f:
+            json.dump(dict(date=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), cpus=os.cpu_count(), rows=rows), f, indent=1)
+        os.replace(a.json + ".tmp", a.json)
+
+
+if __name__ == "__main__":
+    main()
