@@ -14,6 +14,25 @@ pub const A_POSE_DEG: f32 = 45.0;
 /// already counts as an A-pose (Anny's rest is ~48 degrees).
 pub const A_POSE_SLACK_DEG: f32 = 15.0;
 
+/// For each of the 24 SMPL-named joints, the joint of rig `rig` nearest to it in the
+/// rest pose of shape `beta` (how the named joints are found on any rig).
+pub fn smpl24_rig_joints(
+    model: &BodyModel,
+    rig: usize,
+    beta: &[f32],
+) -> Result<Vec<usize>, BodyError> {
+    let named = model.smpl24_joints(&model.rest_joints(model.smpl24.rig, beta)?);
+    let joints = model.rest_joints(rig, beta)?;
+    Ok(named
+        .iter()
+        .map(|&p| {
+            (0..joints.len())
+                .min_by(|&a, &b| dist2(joints[a], p).total_cmp(&dist2(joints[b], p)))
+                .unwrap_or(0)
+        })
+        .collect())
+}
+
 /// One upper arm of a rig: (shoulder joint, elbow joint, side sign: +1 left, -1 right).
 fn upper_arms(
     model: &BodyModel,
@@ -21,17 +40,11 @@ fn upper_arms(
     beta: &[f32],
 ) -> Result<Vec<(usize, usize, f32)>, BodyError> {
     let r = model.rig_checked(rig)?;
-    let named = model.smpl24_joints(&model.rest_joints(model.smpl24.rig, beta)?);
-    let joints = model.rest_joints(rig, beta)?;
-    let nearest = |p: [f32; 3]| {
-        (0..joints.len())
-            .min_by(|&a, &b| dist2(joints[a], p).total_cmp(&dist2(joints[b], p)))
-            .unwrap_or(0)
-    };
+    let near = smpl24_rig_joints(model, rig, beta)?;
     let mut out = Vec::new();
     // SMPL indices: 16/17 shoulders, 18/19 elbows.
     for (s, e, side) in [(16, 18, 1.0), (17, 19, -1.0)] {
-        let (js, je) = (nearest(named[s]), nearest(named[e]));
+        let (js, je) = (near[s], near[e]);
         let mut a = Some(je);
         while let Some(x) = a {
             if x == js {

@@ -62,7 +62,7 @@ enum PoseKind {
     A,
     /// Upper arms horizontal.
     T,
-    /// A plausible random pose (A-pose plus random joint rotations), from --seed.
+    /// A plausible random pose (A-pose plus random rotations at the SMPL-named joints), from --seed.
     Random,
 }
 
@@ -261,17 +261,30 @@ impl Rng {
     }
 }
 
-/// A-pose plus per-joint rotations ~ N(0, 0.2 rad) per axis, clamped to 0.5 rad; the
-/// root only turns a little so the body stays upright.
+/// Per SMPL-named joint, the spread (radians per axis) of the random pose: the
+/// spine and collars move little, hips, shoulders and elbows most.
+const RANDOM_SIGMA: [f32; 24] = [
+    0.05, 0.25, 0.25, 0.1, 0.0, 0.0, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.15, 0.05, 0.05, 0.15, 0.3,
+    0.3, 0.3, 0.3, 0.15, 0.15, 0.1, 0.1,
+];
+
+/// A plausible random pose: the A-pose plus random rotations of the rig joints at the
+/// 24 SMPL-named joints (knees only flex); all other joints (fingers, face) stay.
 fn random_pose(m: &BodyModel, rig: usize, beta: &[f32], seed: u64) -> anyhow::Result<Pose> {
+    use densebody_body::rotation::{axis_angle_to_quat, quat_to_axis_angle};
     let mut pose = poses::a_pose(m, rig, beta)?;
+    let near = poses::smpl24_rig_joints(m, rig, beta)?;
     let mut rng = Rng(seed);
-    for (j, r) in pose.rotations.iter_mut().enumerate() {
-        let sigma = if j == 0 { 0.05 } else { 0.2 };
-        let base = densebody_body::rotation::axis_angle_to_quat(*r);
-        let d = [0, 1, 2].map(|_| (sigma * rng.normal()).clamp(-0.5, 0.5));
-        let q = base * densebody_body::rotation::axis_angle_to_quat(d);
-        *r = densebody_body::rotation::quat_to_axis_angle(&q);
+    for (k, &j) in near.iter().enumerate() {
+        let mut d = RANDOM_SIGMA[k];
+        let mut aa = [0, 1, 2].map(|_| (d * rng.normal()).clamp(-2.0 * d, 2.0 * d));
+        if k == 4 || k == 5 {
+            // Knee flexion: +X turns the lower leg (-Y) backwards (-Z).
+            d = 0.5 * rng.normal().abs();
+            aa = [d.min(1.5), 0.0, 0.0];
+        }
+        let q = axis_angle_to_quat(pose.rotations[j]) * axis_angle_to_quat(aa);
+        pose.rotations[j] = quat_to_axis_angle(&q);
     }
     Ok(pose)
 }
