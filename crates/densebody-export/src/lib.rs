@@ -23,7 +23,7 @@ pub use error::{ExportError, Result};
 pub use json::{FitParams, NamedPoints, Reconstruction};
 pub use pose_map::{map_pose, t_pose};
 pub use skeleton::Prepared;
-pub use texture::{bake_texture, TextureSource};
+pub use texture::{bake_texture, bake_texture_stats, BakeStats, TextureSource};
 
 use densebody_body::{BodyModel, Pose};
 use std::path::Path;
