@@ -161,8 +161,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if args.json {
             println!("{}", serde_json::to_string_pretty(&r)?);
         } else {
+            let cpu = match r.samples_per_cpu_s {
+                Some(c) => format!(", {c:.1} samples per CPU-second"),
+                None => String::new(),
+            };
             println!(
-                "{} samples at {}^2 (map {}^2) on {} thread(s): {:.2} s, {:.1} samples/s, {:.1} samples/s per core",
+                "{} samples at {}^2 (map {}^2) on {} thread(s): {:.2} s, {:.1} samples/s, {:.1} samples/s per core{cpu}",
                 r.samples, r.resolution, r.map_resolution, r.workers, r.seconds, r.samples_per_s, r.samples_per_s_per_core
             );
         }

@@ -32,7 +32,7 @@ impl Degradations {
             } else {
                 0.0
             },
-            jpeg_quality: if rng.random::<f32>() < 0.3 {
+            jpeg_quality: if rng.random::<f32>() < 0.25 {
                 rng.random_range(30..92)
             } else {
                 0
@@ -52,26 +52,30 @@ impl Degradations {
 
 /// Separable [1 2 1] / 4 blur, clamped borders.
 fn blur121(rgb: &mut [f32], w: usize, h: usize, tmp: &mut Vec<f32>) {
+    if w < 2 || h < 2 {
+        return;
+    }
     tmp.clear();
     tmp.resize(rgb.len(), 0.0);
-    for y in 0..h {
-        for x in 0..w {
-            let (l, r) = (x.saturating_sub(1), (x + 1).min(w - 1));
-            for k in 0..3 {
-                tmp[(y * w + x) * 3 + k] = 0.25 * rgb[(y * w + l) * 3 + k]
-                    + 0.5 * rgb[(y * w + x) * 3 + k]
-                    + 0.25 * rgb[(y * w + r) * 3 + k];
-            }
+    let row = w * 3;
+    for (src, dst) in rgb.chunks_exact(row).zip(tmp.chunks_exact_mut(row)) {
+        for k in 0..3 {
+            dst[k] = 0.75 * src[k] + 0.25 * src[3 + k];
+            dst[row - 3 + k] = 0.75 * src[row - 3 + k] + 0.25 * src[row - 6 + k];
+        }
+        for i in 3..row - 3 {
+            dst[i] = 0.25 * (src[i - 3] + src[i + 3]) + 0.5 * src[i];
         }
     }
     for y in 0..h {
         let (u, d) = (y.saturating_sub(1), (y + 1).min(h - 1));
-        for x in 0..w {
-            for k in 0..3 {
-                rgb[(y * w + x) * 3 + k] = 0.25 * tmp[(u * w + x) * 3 + k]
-                    + 0.5 * tmp[(y * w + x) * 3 + k]
-                    + 0.25 * tmp[(d * w + x) * 3 + k];
-            }
+        let (ru, rc, rd) = (
+            &tmp[u * row..(u + 1) * row],
+            &tmp[y * row..(y + 1) * row],
+            &tmp[d * row..(d + 1) * row],
+        );
+        for (i, o) in rgb[y * row..(y + 1) * row].iter_mut().enumerate() {
+            *o = 0.25 * (ru[i] + rd[i]) + 0.5 * rc[i];
         }
     }
 }

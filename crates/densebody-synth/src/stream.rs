@@ -19,6 +19,8 @@ pub struct SampleStream {
     next: u64,
     end: Option<u64>,
     consumed: Arc<AtomicU64>,
+    claim: Arc<AtomicU64>,
+    window: u64,
     stop: Arc<AtomicBool>,
     workers: Vec<JoinHandle<()>>,
 }
@@ -94,9 +96,24 @@ impl SampleStream {
             next: start,
             end,
             consumed,
+            claim,
+            window,
             stop,
             workers: handles,
         }
+    }
+}
+
+impl SampleStream {
+    /// Most samples generated ahead of the consumer (in flight, queued or waiting
+    /// to be reordered): memory is bounded by this many samples.
+    pub fn window(&self) -> u64 {
+        self.window
+    }
+
+    /// Highest sample index a worker has started, plus one (diagnostics).
+    pub fn started(&self) -> u64 {
+        self.claim.load(Ordering::Relaxed)
     }
 }
 
@@ -130,6 +147,37 @@ impl Drop for SampleStream {
         self.rx.take();
         for h in self.workers.drain(..) {
             let _ = h.join();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::SynthConfig;
+    use crate::pose::PoseSources;
+
+    #[test]
+    fn a_slow_consumer_keeps_the_workers_within_the_window() {
+        let model = Arc::new(crate::testmodel::tube_man());
+        let poses = PoseSources::procedural_only(&model).unwrap();
+        let cfg = SynthConfig {
+            resolution: 32,
+            map_resolution: 16,
+            ..SynthConfig::default()
+        };
+        let synth = Arc::new(Synthesizer::new(model, cfg, poses).unwrap());
+        let mut s = SampleStream::new(synth, 1, Split::Train, 0, None, 3);
+        for i in 0..6 {
+            assert_eq!(s.next().unwrap().unwrap().meta.index, i);
+            std::thread::sleep(std::time::Duration::from_millis(30));
+            // Workers may each hold one claimed index beyond the window.
+            assert!(
+                s.started() <= i + 1 + s.window() + 3,
+                "started {} after consuming {}",
+                s.started(),
+                i + 1
+            );
         }
     }
 }
