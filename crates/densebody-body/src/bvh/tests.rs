@@ -202,7 +202,7 @@ fn stick(arm_drop: f64) -> TargetSkeleton {
             13 | 14 => Vector3::new(0.05 * side(i == 13), 1.45, 0.0),
             15 => Vector3::new(0.0, 1.6, 0.0),
             _ => {
-                let l = i % 2 == 0;
+                let l = i.is_multiple_of(2);
                 let k = ((i - 16) / 2) as f64; // shoulder 0, elbow 1, wrist 2, hand 3
                 let r = [0.0, 0.3, 0.55, 0.63][k as usize];
                 Vector3::new(side(l) * (0.18 + r * c), 1.45 - r * s, 0.0)
