@@ -13,8 +13,12 @@ mod arrays;
 use arrays::decode;
 pub(crate) use arrays::fortran_to_c;
 
-/// Largest array (elements) the decoder builds, dense sparse-matrix expansions included.
-const MAX_ELEMENTS: usize = 1 << 28;
+/// Largest array (elements) any SMPL loader builds: 2^26 (512 MiB as f64). SMPL-X's
+/// posedirs, the largest known array, has 15.3 M.
+pub const MAX_ELEMENTS: usize = 1 << 26;
+/// Largest dense expansion of a sparse matrix (elements): 2^24. A sparse matrix costs
+/// little in the file, so its dense size is capped separately (J_regressor: 165 k).
+pub const MAX_SPARSE_DENSE: usize = 1 << 24;
 
 /// A decoded value. Containers and objects live in the [`Pickle`] arena.
 #[derive(Debug, Clone)]

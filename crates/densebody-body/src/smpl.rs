@@ -107,7 +107,7 @@ fn read_npy<R: std::io::Read>(npy: npyz::NpyFile<R>) -> Result<NdArray, String> 
     let n = shape
         .iter()
         .try_fold(1usize, |a, &d| a.checked_mul(d))
-        .filter(|&n| n <= 1 << 28);
+        .filter(|&n| n <= crate::pickle::MAX_ELEMENTS);
     if n.is_none() {
         return Err(format!("shape {shape:?} is too large"));
     }

@@ -328,6 +328,46 @@ fn pickle_failure_paths_have_clear_errors() {
         e.contains("'shapedirs' is missing") && e.contains("v_template"),
         "{e}"
     );
+    // A sparse matrix claiming a huge dense size (a "sparse bomb") is refused.
+    let mut pk = common::Pkl::new(Flavour::Py2);
+    pk.op(b'}').op(b'(').text("J_regressor");
+    pk.global("copy_reg", "_reconstructor")
+        .op(b'(')
+        .global("scipy.sparse.csc", "csc_matrix");
+    pk.global("__builtin__", "object")
+        .op(b'N')
+        .op(b't')
+        .op(b'R');
+    pk.op(b'}')
+        .op(b'(')
+        .text("_shape")
+        .int(1 << 20)
+        .int(1 << 20)
+        .op(0x86);
+    let one = |x: f64| NdArray {
+        shape: vec![1],
+        data: vec![x],
+    };
+    pk.text("indices")
+        .ndarray(&one(0.0), true)
+        .text("indptr")
+        .ndarray(
+            &NdArray {
+                shape: vec![2],
+                data: vec![0.0, 1.0],
+            },
+            true,
+        );
+    pk.text("data")
+        .ndarray(&one(1.0), false)
+        .op(b'u')
+        .op(b'b')
+        .op(b'u');
+    let decoded = densebody_body::pickle::parse(&pk.finish(), "bomb.pkl").unwrap();
+    let e = decoded
+        .array(decoded.get(&decoded.root, "J_regressor").unwrap())
+        .unwrap_err();
+    assert!(e.contains("too large"), "{e}");
     // An object array (dtype 'O', rawdata a list) is refused.
     let mut pk = common::Pkl::new(Flavour::Py3Proto3);
     pk.op(b'}').op(b'(').text("v_template");
@@ -492,6 +532,25 @@ fn smpl_uv_obj_gives_per_corner_uvs() {
             assert_eq!(uv.coords[t[c] as usize], vts[f[c] as usize]);
         }
     }
+    // A material library reference (not shipped with the .obj) does not matter.
+    let with_mtl = dir.path().join("with_mtl.obj");
+    std::fs::write(
+        &with_mtl,
+        format!(
+            "mtllib smpl_uv.mtl\nusemtl skin\n{}",
+            synth::uv_obj_text(&a)
+        ),
+    )
+    .unwrap();
+    let m2 = load_smpl(
+        &p,
+        &SmplOptions {
+            uv_obj: Some(with_mtl),
+            num_betas: None,
+        },
+    )
+    .unwrap();
+    assert_eq!(m2.uv.as_ref().unwrap().face_uvs, uv.face_uvs);
     let bad = |name: &str, text: String| -> String {
         let o = dir.path().join(name);
         std::fs::write(&o, text).unwrap();

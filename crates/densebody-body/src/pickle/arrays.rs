@@ -1,7 +1,7 @@
 //! Arrays out of decoded pickles: numpy data decoding, chumpy unwrapping, scipy
 //! sparse expansion.
 
-use super::{Class, NdArray, Obj, Pickle, Res, Value, MAX_ELEMENTS};
+use super::{Class, NdArray, Obj, Pickle, Res, Value, MAX_ELEMENTS, MAX_SPARSE_DENSE};
 
 /// Decodes raw numpy data of type `code` (e.g. "f8", "<i4", "b1").
 pub(super) fn decode(code: &str, little: bool, shape: Vec<usize>, raw: &[u8]) -> Res<NdArray> {
@@ -176,7 +176,7 @@ impl Pickle {
             <[usize; 2]>::try_from(dims).map_err(|_| "sparse matrix is not 2-D".to_string())?;
         let n = rows
             .checked_mul(cols)
-            .filter(|&n| n <= MAX_ELEMENTS)
+            .filter(|&n| n <= MAX_SPARSE_DENSE)
             .ok_or("sparse matrix is too large")?;
         let (data, indices, indptr) = (
             field("data")?.data,
