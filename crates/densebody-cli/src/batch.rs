@@ -191,86 +191,10 @@ pub fn plan(
         .collect()
 }
 
-/// The temp name an output is written under before the rename:
-/// `.<stem>.tmp-<pid>.<ext>` in the same folder (same file system, so the rename is
-/// atomic; the extension is kept because writers pick the format by it).
-pub fn temp_path(final_path: &Path) -> PathBuf {
-    let stem = final_path.file_stem().unwrap_or_default().to_string_lossy();
-    let name = match final_path.extension() {
-        Some(ext) => format!(
-            ".{stem}.tmp-{}.{}",
-            std::process::id(),
-            ext.to_string_lossy()
-        ),
-        None => format!(".{stem}.tmp-{}", std::process::id()),
-    };
-    final_path.with_file_name(name)
-}
-
-/// Whether `entry` (a file name) is a temp file of the output named `name`: ours
-/// (`.<stem>.tmp-<digits>...`), a writer's temp of ours (`..<stem>.tmp-<digits>...`)
-/// or a writer's temp of the final name (`.<name>.tmp<digits>`).
-pub fn is_temp_of(entry: &str, name: &str) -> bool {
-    let stem = Path::new(name)
-        .file_stem()
-        .unwrap_or_default()
-        .to_string_lossy()
-        .into_owned();
-    let starts_digit = |rest: Option<&str>| {
-        rest.and_then(|r| r.chars().next())
-            .is_some_and(|c| c.is_ascii_digit())
-    };
-    let ours = |e: &str| starts_digit(e.strip_prefix(&format!(".{stem}.tmp-")));
-    ours(entry)
-        || entry.strip_prefix('.').is_some_and(ours)
-        || starts_digit(entry.strip_prefix(&format!(".{name}.tmp")))
-}
-
-/// Removes temp files any earlier (killed) run left for `final_path`. Only this
-/// output's own temp names are touched, so other shards' live temps are safe.
-pub fn remove_stale_temps(final_path: &Path) -> std::io::Result<()> {
-    let Some(dir) = final_path.parent() else {
-        return Ok(());
-    };
-    let name = final_path
-        .file_name()
-        .unwrap_or_default()
-        .to_string_lossy()
-        .into_owned();
-    let entries = match std::fs::read_dir(if dir.as_os_str().is_empty() {
-        Path::new(".")
-    } else {
-        dir
-    }) {
-        Ok(e) => e,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
-        Err(e) => return Err(e),
-    };
-    for entry in entries.flatten() {
-        if is_temp_of(&entry.file_name().to_string_lossy(), &name) {
-            std::fs::remove_file(entry.path())?;
-        }
-    }
-    Ok(())
-}
-
-/// Writes `bytes` to `path` through a temp file and a rename: a reader never sees
-/// a half-written file, and a crash leaves only a hidden temp file.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), BatchError> {
-    let err = |source| BatchError::Write {
-        path: path.to_path_buf(),
-        source,
-    };
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(err)?;
-    }
-    let tmp = temp_path(path);
-    let res = std::fs::write(&tmp, bytes).and_then(|_| std::fs::rename(&tmp, path));
-    if res.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    res.map_err(err)
-}
+pub use crate::batch_temp::{
+    commit_temps, discard_temps, is_temp_of, prepare_temps, remove_stale_temps, temp_path,
+    write_atomic,
+};
 
 /// Whether every output of `item` exists under its final name. Outputs only get
 /// their final name by a rename after a complete write, so existing means complete.
@@ -420,7 +344,12 @@ fn run_item(item: &BatchItem, opts: &RunOptions, op: &dyn ItemOp) -> ReportEntry
                 })?;
             }
         }
-        let temps: Vec<PathBuf> = item.outputs.iter().map(|o| temp_path(o)).collect();
+        let temps = prepare_temps(&item.outputs).map_err(|e| {
+            anyhow::anyhow!(
+                "cannot create a temp folder next to {}: {e}",
+                item.outputs[0].display()
+            )
+        })?;
         let info = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             op.process(item, &temps)
         })) {
@@ -434,7 +363,7 @@ fn run_item(item: &BatchItem, opts: &RunOptions, op: &dyn ItemOp) -> ReportEntry
         let info = match info {
             Ok(info) => info,
             Err(e) => {
-                temps.iter().for_each(|t| drop(std::fs::remove_file(t)));
+                discard_temps(&temps);
                 return Err(e);
             }
         };
@@ -445,15 +374,22 @@ fn run_item(item: &BatchItem, opts: &RunOptions, op: &dyn ItemOp) -> ReportEntry
         }
         for (t, o) in temps.iter().zip(&item.outputs) {
             if !t.is_file() {
-                temps.iter().for_each(|t| drop(std::fs::remove_file(t)));
+                discard_temps(&temps);
                 anyhow::bail!("internal error: {} was not written", o.display());
             }
         }
-        for (t, o) in temps.iter().zip(&item.outputs) {
-            std::fs::rename(t, o).map_err(|e| {
-                anyhow::anyhow!("cannot rename {} to {}: {e}", t.display(), o.display())
-            })?;
-        }
+        let pairs: Vec<(PathBuf, PathBuf)> = temps
+            .iter()
+            .cloned()
+            .zip(item.outputs.iter().cloned())
+            .collect();
+        commit_temps(&pairs).map_err(|e| {
+            discard_temps(&temps);
+            anyhow::anyhow!(
+                "cannot move the outputs of {} into place: {e}",
+                item.input.display()
+            )
+        })?;
         Ok(Some(info))
     })();
     match result {

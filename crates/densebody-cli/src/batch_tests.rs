@@ -213,6 +213,8 @@ fn resume_skips_complete_outputs_and_cleans_stale_temps() {
     touch(&out, "p1.glb", b"photo 1");
     touch(&out, ".p1.tmp-99999.json", b"half");
     touch(&out, ".p2.tmp-12345.glb", b"half");
+    touch(&out, ".p4.tmp-555/p4.glb", b"a killed run's temp folder");
+    touch(&out, ".p4.tmp-555/p4.bin", b"with a side file");
     touch(
         &out,
         "..p2.tmp-12345.glb.tmp777",
@@ -328,20 +330,29 @@ fn report_and_atomic_write() {
 }
 
 #[test]
-fn temp_names_keep_the_extension_and_are_recognised() {
+fn temp_names_are_recognised() {
     let t = temp_path(Path::new("/o/a/photo.glb"));
-    let name = t.file_name().unwrap().to_string_lossy().into_owned();
-    assert_eq!(name, format!(".photo.tmp-{}.glb", std::process::id()));
-    assert_eq!(t.extension().unwrap(), "glb");
-    assert!(is_temp_of(&name, "photo.glb"));
-    assert!(is_temp_of(&format!(".{name}.tmp123"), "photo.glb"));
+    assert_eq!(
+        t,
+        PathBuf::from(format!("/o/a/.photo.tmp-{}/photo.glb", std::process::id()))
+    );
+    let dir = t
+        .parent()
+        .unwrap()
+        .file_name()
+        .unwrap()
+        .to_string_lossy()
+        .into_owned();
+    assert!(is_temp_of(&dir, "photo.glb"));
+    assert!(is_temp_of(&dir, "photo.json"), "one temp folder per photo");
     assert!(is_temp_of(".photo.glb.tmp99", "photo.glb"));
+    assert!(is_temp_of(".photo.tmp-1.glb", "photo.glb"));
     for other in [
         "photo.glb",
         ".photo.tmp-x.glb",
-        ".photo2.tmp-1.glb",
+        ".photo2.tmp-1",
         ".photo.tmpnotes",
-        ".other.tmp-1.glb",
+        ".other.tmp-1",
         "photo.tmp-1.glb",
     ] {
         assert!(!is_temp_of(other, "photo.glb"), "{other}");

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use densebody_cli::batch::remove_stale_temps;
+use densebody_cli::batch::{commit_temps, discard_temps, prepare_temps, remove_stale_temps};
 use densebody_cli::photo::load_photo;
 use densebody_cli::pipeline::{
     output_format, OutputFile, Pipeline, PipelineOptions, ReconstructOptions,
@@ -120,7 +120,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         remove_stale_temps(p)?;
     }
-    let temps: Vec<OutputFile> = outputs.iter().map(|p| OutputFile::via_temp(p)).collect();
+    let temp_paths = prepare_temps(outputs).map_err(|e| {
+        anyhow::anyhow!(
+            "cannot create a temp folder next to {}: {e}",
+            outputs[0].display()
+        )
+    })?;
+    let temps: Vec<OutputFile> = temp_paths
+        .iter()
+        .zip(outputs)
+        .map(|(t, p)| OutputFile {
+            write_to: t.clone(),
+            name: p.clone(),
+        })
+        .collect();
     let result = pipeline.reconstruct(
         &photo,
         &args.reconstruct,
@@ -131,19 +144,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let outcome = match result {
         Ok(o) => o,
         Err(e) => {
-            temps
-                .iter()
-                .for_each(|t| drop(std::fs::remove_file(&t.write_to)));
+            discard_temps(&temp_paths);
             return Err(e);
         }
     };
     progress(0.95, "writing outputs");
-    for o in &temps {
-        let (t, p) = (&o.write_to, &o.name);
-        std::fs::rename(t, p).map_err(|e| {
-            anyhow::anyhow!("cannot rename {} to {}: {e}", t.display(), p.display())
-        })?;
-    }
+    let pairs: Vec<(PathBuf, PathBuf)> = temp_paths
+        .iter()
+        .cloned()
+        .zip(outputs.iter().cloned())
+        .collect();
+    commit_temps(&pairs).map_err(|e| {
+        discard_temps(&temp_paths);
+        anyhow::anyhow!("cannot move the outputs into place: {e}")
+    })?;
     for w in &outcome.warnings {
         eprintln!("warning: {}: {w}", args.photo.display());
     }

@@ -4,12 +4,15 @@
 use std::fmt::Display;
 
 pub mod batch;
+pub mod batch_temp;
+pub mod eval_metrics;
 pub mod photo;
 pub mod photo_frame;
 pub mod photo_preview;
 pub mod pipeline;
 pub mod pipeline_export;
 pub mod pipeline_texture;
+pub mod train;
 
 /// Process exit codes (documented in docs/cli.md).
 pub mod exit {

@@ -26,9 +26,9 @@ pub fn output_format(path: &Path) -> Result<Format, CliError> {
 /// Where the network and body model come from.
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct PipelineOptions {
-    /// Network weights (.safetensors). Default: $DENSEBODY_WEIGHTS, else the weights
-    /// installed next to the binary (share/densebody/densebody_net.safetensors), else
-    /// the repository's assets/net/densebody_net.safetensors.
+    /// Network weights (.safetensors). Default: $DENSEBODY_WEIGHTS, else
+    /// share/densebody/densebody_default.safetensors next to the binary, else the
+    /// checkout's assets/weights/densebody_default.safetensors.
     #[arg(long, value_name = "W.safetensors")]
     pub weights: Option<PathBuf>,
     /// Body model (.safetensors asset, SMPL .npz/.pkl); default: the embedded model.
@@ -90,25 +90,10 @@ pub struct Outcome {
     pub warnings: Vec<String>,
 }
 
-/// Looks for the default network weights; the list of places tried goes into the error.
+/// Looks for the default network weights (densebody-net's lookup, shared with
+/// `train`/`eval`); the list of places tried goes into the error.
 pub fn default_weights() -> Result<PathBuf, Vec<PathBuf>> {
-    let mut tried = Vec::new();
-    if let Some(p) = std::env::var_os("DENSEBODY_WEIGHTS") {
-        return Ok(PathBuf::from(p));
-    }
-    if let Some(dir) = std::env::current_exe()
-        .ok()
-        .and_then(|e| e.parent().map(Path::to_path_buf))
-    {
-        tried.push(dir.join("../share/densebody/densebody_net.safetensors"));
-    }
-    tried.push(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/net/densebody_net.safetensors"),
-    );
-    match tried.iter().find(|p| p.is_file()) {
-        Some(p) => Ok(p.clone()),
-        None => Err(tried),
-    }
+    densebody_net::default_weights_path()
 }
 
 /// Everything loaded once per run.
@@ -398,16 +383,6 @@ impl Pipeline {
 pub struct OutputFile {
     pub write_to: PathBuf,
     pub name: PathBuf,
-}
-
-impl OutputFile {
-    /// `name` written through its temp name ([`crate::batch::temp_path`]).
-    pub fn via_temp(name: &Path) -> OutputFile {
-        OutputFile {
-            write_to: crate::batch::temp_path(name),
-            name: name.to_path_buf(),
-        }
-    }
 }
 
 /// What turns a crop into a map.

@@ -10,11 +10,25 @@ fn report(path: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
 }
 
+/// Every hidden entry (file or folder, at any depth) under `dir`: temp files and
+/// temp folders.
 fn temp_files(dir: &Path) -> Vec<String> {
-    files_under(dir)
-        .into_iter()
-        .filter(|f| f.rsplit('/').next().unwrap().starts_with('.'))
-        .collect()
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        let Ok(rd) = std::fs::read_dir(&d) else {
+            continue;
+        };
+        for e in rd.flatten() {
+            let p = e.path();
+            if e.file_name().to_string_lossy().starts_with('.') {
+                out.push(p.strip_prefix(dir).unwrap().display().to_string());
+            } else if p.is_dir() {
+                stack.push(p);
+            }
+        }
+    }
+    out
 }
 
 #[test]
@@ -64,6 +78,7 @@ fn good_photos_convert_bad_ones_are_listed() {
         expect,
         "every good photo converted, nothing else written"
     );
+    assert!(temp_files(&out).is_empty(), "{:?}", temp_files(&out));
     let v = report(&rep);
     assert_eq!(
         (

@@ -75,7 +75,7 @@ fn blender_addon_imports_a_photo() {
     }
     // Trained weights are not in the repository yet: the test-only template
     // predictor stands in for the network (DENSEBODY_TEST_PREDICTOR).
-    let weights = root.join("assets/net/densebody_net.safetensors");
+    let weights = root.join("assets/weights/densebody_default.safetensors");
     if !weights.is_file() {
         cmd.env(TEMPLATE.0, TEMPLATE.1);
     }

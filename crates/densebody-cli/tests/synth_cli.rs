@@ -128,8 +128,15 @@ fn test_split_uses_held_out_clips() {
         .iter()
         .map(|c| c.as_str().unwrap().to_string())
         .collect();
+    for held_out in ["humanoid3d_run", "humanoid3d_punch", "humanoid3d_dance_b"] {
+        assert!(clips.iter().any(|c| c == held_out), "{clips:?}");
+    }
+    assert!(
+        !clips.iter().any(|c| c == "humanoid3d_walk" || c == "01_01"),
+        "{clips:?}"
+    );
     if Path::new("/usr/share/assimp/models/BVH/01_03.bvh").exists() {
-        assert_eq!(clips, ["01_03"]);
+        assert!(clips.iter().any(|c| c == "01_03"));
     } else {
         assert!(
             std::env::var("CI").as_deref() != Ok("true"),

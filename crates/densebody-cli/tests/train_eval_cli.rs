@@ -115,6 +115,28 @@ fn interrupted_and_resumed_training_matches_an_uninterrupted_run() {
         md.contains_key("uv_layout") && md.contains_key("recipe"),
         "{md:?}"
     );
+
+    // Shipping a checkpoint: f16 export with the run's metadata, about half the size.
+    let shipped = d.path().join("shipped.safetensors");
+    let ckpt = b.join("ckpt.safetensors");
+    let r = run(&[
+        "train",
+        "--out",
+        s(&shipped),
+        "--export-from",
+        s(&ckpt),
+        "--half",
+        "--json",
+    ]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let md = densebody_net::checkpoint::read_metadata(&shipped).unwrap();
+    assert_eq!(md["steps"], "4");
+    let full = std::fs::metadata(a.join("w.safetensors")).unwrap().len();
+    assert!(std::fs::metadata(&shipped).unwrap().len() * 10 < full * 6);
+    assert!(densebody_net::DenseBodyNet::load(&shipped).is_ok());
+    let nope = d.path().join("nope.safetensors");
+    let r = run(&["train", "--out", s(&shipped), "--export-from", s(&nope)]);
+    assert_eq!(r.code, 3, "{}", r.stderr);
 }
 
 #[test]
