@@ -96,8 +96,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             weights.display()
         )));
     }
-    let net = DenseBodyNet::load(&weights).map_err(bad_input)?;
     let meta = densebody_net::checkpoint::read_metadata(&weights).map_err(bad_input)?;
+    // A training checkpoint evaluates as well as exported weights.
+    let net = if meta.contains_key("train_state") {
+        densebody_net::checkpoint::load_checkpoint(&weights)
+            .map_err(bad_input)?
+            .0
+    } else {
+        DenseBodyNet::load(&weights).map_err(bad_input)?
+    };
     let r = net.cfg.resolution;
     let model =
         densebody_body::default_model().context("the embedded body model cannot be loaded")?;

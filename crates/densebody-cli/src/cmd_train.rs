@@ -3,6 +3,8 @@
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
+use anyhow::Context;
+
 use densebody_cli::train::{checkpoint_path, train, DataSource, TrainOptions};
 use densebody_cli::{exit, CliError};
 use densebody_net::schedule::LrSchedule;
@@ -88,6 +90,10 @@ pub struct Args {
     /// Stop after this step (checkpoint written, output not), as if the run were killed.
     #[arg(long, value_name = "STEP", hide = true)]
     pub stop_after: Option<u64>,
+    /// Do not train: write the weights of checkpoint CKPT to --out (with --half in f16)
+    /// with the run's metadata, e.g. to ship the latest checkpoint of a running job.
+    #[arg(long, value_name = "CKPT")]
+    pub export_from: Option<PathBuf>,
     /// Print a JSON summary on stdout.
     #[arg(long)]
     pub json: bool,
@@ -101,7 +107,41 @@ fn usage(message: String) -> anyhow::Error {
     .into()
 }
 
+fn export(ckpt: &std::path::Path, args: &Args) -> anyhow::Result<()> {
+    if !ckpt.is_file() {
+        return Err(densebody_cli::bad_input(format!(
+            "checkpoint {} does not exist",
+            ckpt.display()
+        )));
+    }
+    let (net, _, state) =
+        densebody_net::checkpoint::load_checkpoint(ckpt).map_err(densebody_cli::bad_input)?;
+    let model =
+        densebody_body::default_model().context("the embedded body model cannot be loaded")?;
+    let mapper =
+        densebody_uvmap::UvMapper::for_model(&model, net.cfg.resolution).context("UV tables")?;
+    let mut meta = densebody_cli::train::weights_metadata(&mapper, &model, &state)?;
+    meta.insert("exported_from".into(), ckpt.display().to_string());
+    densebody_net::checkpoint::export_weights(&net, &args.out, args.half, &meta)?;
+    let size = std::fs::metadata(&args.out).map(|m| m.len()).unwrap_or(0);
+    if args.json {
+        let v = serde_json::json!({"out": args.out.display().to_string(), "steps": state.step, "bytes": size, "half": args.half});
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!(
+            "wrote {} ({} steps, {:.1} MB)",
+            args.out.display(),
+            state.step,
+            size as f64 / 1e6
+        );
+    }
+    Ok(())
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if let Some(ckpt) = &args.export_from {
+        return export(ckpt, &args);
+    }
     if args.resolution == 0 || !args.resolution.is_multiple_of(32) {
         return Err(usage(format!(
             "--resolution {} must be a positive multiple of 32",
@@ -162,7 +202,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "loss {:.4} (l1 {:.4} tv {:.4})  {:.1} img/s  lr {:.2e}",
             l.loss, l.l1, l.tv, l.images_per_s, l.lr
         ));
-        if !tty && (l.step % 20 == 0 || l.step == total) {
+        if !tty && (l.step.is_multiple_of(20) || l.step == total) {
             tracing::info!(
                 "step {}/{total} loss {:.4} l1 {:.4} tv {:.4} lr {:.2e} {:.1} img/s {:.0} s",
                 l.step,

@@ -9,6 +9,9 @@ use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
+/// A point list (metres unless stated).
+pub type Points = Vec<[f32; 3]>;
+
 /// Mean Euclidean distance between corresponding points (0 for empty input).
 pub fn mean_distance(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
     let n = a.len().min(b.len());
@@ -60,10 +63,7 @@ pub fn map_error_mm(mapper: &UvMapper, pred: &[f32], sample: &Sample) -> anyhow:
 /// re-posed from its metadata (beta, theta, rig, camera). The pose's root
 /// translation is not stored, so the result may be offset by a constant vector;
 /// every metric here is root-aligned, which removes it.
-pub fn ground_truth(
-    model: &BodyModel,
-    sample: &Sample,
-) -> anyhow::Result<(Vec<[f32; 3]>, Vec<[f32; 3]>)> {
+pub fn ground_truth(model: &BodyModel, sample: &Sample) -> anyhow::Result<(Points, Points)> {
     let m = &sample.meta;
     let rig = model.rig_index(&m.rig).with_context(|| {
         format!(
