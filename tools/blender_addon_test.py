@@ -88,7 +88,7 @@ if arm is not None:
 
 # 2. Without shape keys: none.
 before = set(bpy.data.objects)
-res = bpy.ops.import_scene.densebody_photo(filepath=os.path.abspath(args.photo), rig="cmu", shape_keys=False)
+res = bpy.ops.import_scene.densebody_photo(filepath=os.path.abspath(args.photo), rig="cmu", rest_pose="t", shape_keys=False)
 new = [o for o in bpy.data.objects if o not in before]
 cmu = next((o for o in new if o.type == "ARMATURE"), None)
 check("second import (cmu rig)", res == {"FINISHED"} and cmu is not None, str(res))
@@ -107,8 +107,20 @@ except RuntimeError as e:
     summary["bad_photo_error"] = msg
     check("bad photo reported", "not_a_photo.jpg" in msg and "not a JPEG or PNG" in msg, msg)
 
-# 4. Pose from Photo onto the CMU-named armature: bones move.
+# 4. Pose from Photo onto the CMU-named armature bound in a T-pose (the source is
+# A-pose bound): after resetting it to its rest pose, posing it from the same photo
+# must bring every limb back to the direction the fitted import had.
+LIMBS = ["LeftArm", "LeftForeArm", "RightArm", "RightForeArm", "LeftUpLeg", "LeftLeg", "RightUpLeg", "RightLeg", "Spine1", "Neck"]
+
+
+def limb_dirs(a):
+    bpy.context.view_layer.update()
+    mw = a.matrix_world
+    return {n: (mw @ a.pose.bones[n].tail - mw @ a.pose.bones[n].head).normalized() for n in LIMBS if n in a.pose.bones}
+
+
 if cmu is not None:
+    fitted = limb_dirs(cmu)
     for o in bpy.context.view_layer.objects:
         o.select_set(False)
     cmu.select_set(True)
@@ -116,10 +128,22 @@ if cmu is not None:
     for pb in cmu.pose.bones:
         pb.rotation_mode = "QUATERNION"
         pb.rotation_quaternion = (1, 0, 0, 0)
+    reset = limb_dirs(cmu)
+    import math
+
+    rest_err = max(math.degrees(fitted[n].angle(reset[n])) for n in fitted)
+    summary["rest_vs_fitted_max_deg"] = round(rest_err, 2)
+    check("the reset really changes the pose", rest_err > 10.0, f"{rest_err:.2f} deg")
     res = bpy.ops.densebody.pose_from_photo(filepath=os.path.abspath(args.photo))
     moved = sum(1 for pb in cmu.pose.bones if abs(pb.rotation_quaternion.angle) > 1e-3)
     summary["posed_bones"] = moved
     check("pose from photo", res == {"FINISHED"} and moved > 5, f"{res}, {moved} bones rotated")
+    import math
+
+    after = limb_dirs(cmu)
+    errs = {n: math.degrees(fitted[n].angle(after[n])) for n in fitted}
+    summary["pose_from_photo_limb_error_deg"] = {n: round(e, 2) for n, e in errs.items()}
+    check("pose from photo matches the fitted limbs (T-pose target, A-pose source)", len(errs) >= 8 and max(errs.values()) < 10.0, str(errs))
     check("pose from photo leaves no extra objects", set(bpy.data.objects) == before | set(new))
 
 # 5. Animate from BVH.
