@@ -95,6 +95,21 @@ check("second import (cmu rig)", res == {"FINISHED"} and cmu is not None, str(re
 new_mesh = next((o for o in new if o.type == "MESH"), None)
 check("no shape keys unless asked", new_mesh is not None and new_mesh.data.shape_keys is None)
 
+# 2b. Several photos at once (files + directory, as the file browser passes them).
+import shutil
+
+multi = os.path.join(args.workdir, "multi")
+os.makedirs(multi, exist_ok=True)
+for n in ("alice", "bob"):
+    shutil.copy(args.photo, os.path.join(multi, n + os.path.splitext(args.photo)[1]))
+names = sorted(os.listdir(multi))
+res = bpy.ops.import_scene.densebody_photo(directory=multi + os.sep, files=[{"name": n} for n in names], rig="full")
+got = [o.name for o in bpy.data.objects if o.type == "ARMATURE" and o.name in ("alice", "bob")]
+check("several photos at once", res == {"FINISHED"} and sorted(got) == ["alice", "bob"], f"{res} {got}")
+for n in ("alice", "bob"):
+    for o in [o for o in bpy.data.objects if o.name == n or o.name == f"{n}_body"]:
+        bpy.data.objects.remove(o, do_unlink=True)
+
 # 3. An error from the binary reaches the user.
 bad = os.path.join(args.workdir, "not_a_photo.jpg")
 with open(bad, "w") as f:
@@ -134,6 +149,7 @@ if cmu is not None:
     rest_err = max(math.degrees(fitted[n].angle(reset[n])) for n in fitted)
     summary["rest_vs_fitted_max_deg"] = round(rest_err, 2)
     check("the reset really changes the pose", rest_err > 10.0, f"{rest_err:.2f} deg")
+    objects_before = set(bpy.data.objects)
     res = bpy.ops.densebody.pose_from_photo(filepath=os.path.abspath(args.photo))
     moved = sum(1 for pb in cmu.pose.bones if abs(pb.rotation_quaternion.angle) > 1e-3)
     summary["posed_bones"] = moved
@@ -144,7 +160,7 @@ if cmu is not None:
     errs = {n: math.degrees(fitted[n].angle(after[n])) for n in fitted}
     summary["pose_from_photo_limb_error_deg"] = {n: round(e, 2) for n, e in errs.items()}
     check("pose from photo matches the fitted limbs (T-pose target, A-pose source)", len(errs) >= 8 and max(errs.values()) < 10.0, str(errs))
-    check("pose from photo leaves no extra objects", set(bpy.data.objects) == before | set(new))
+    check("pose from photo leaves no extra objects", set(bpy.data.objects) == objects_before)
 
 # 5. Animate from BVH.
 if args.bvh and arm is not None:

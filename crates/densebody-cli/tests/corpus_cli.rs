@@ -355,6 +355,8 @@ fn bad_meshes_for_fit() {
         ("no_faces.obj", "v 0 0 0\n"),
         ("empty.obj", ""),
         ("binary.obj", "\u{0}\u{1}\u{2}garbage"),
+        // tobj 4.0.5 overflows on this (fuzz finding, tests/corpus/README.md).
+        ("neg_normal.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//-11 2//1 3//1\n"),
     ];
     for (name, text) in cases {
         let p = write(&d.path().join(name), text.as_bytes());
