@@ -177,5 +177,26 @@ if args.bvh and arm is not None:
     except RuntimeError as e:
         check("animate from bvh", False, str(e))
 
+# 6. The background runner (the modal UI path polls it): progress lines are parsed,
+# the program's error line is what the user sees.
+import importlib
+import stat
+
+runner = importlib.import_module(module + ".runner")
+fake = os.path.join(args.workdir, "fake_densebody.sh")
+with open(fake, "w") as f:
+    f.write("#!/bin/sh\necho 'progress: 0.50 fitting' >&2\necho 'warning: x' >&2\necho 'error: photo p.jpg is broken' >&2\nexit 3\n")
+os.chmod(fake, os.stat(fake).st_mode | stat.S_IEXEC)
+job = runner.Job([fake], "p.jpg")
+while not job.poll():
+    pass
+check("runner parses progress", job.progress == 0.5 and job.stage == "fitting", f"{job.progress} {job.stage}")
+check("runner reports the error line", job.returncode == 3 and job.error_text() == "error: photo p.jpg is broken", job.error_text())
+try:
+    runner.find_binary(os.path.join(args.workdir, "missing-densebody"))
+    check("missing binary reported", False, "no error")
+except runner.DensebodyNotFound as e:
+    check("missing binary reported", "missing-densebody" in str(e), str(e))
+
 print(json.dumps(summary, indent=2))
 sys.exit(1 if summary["failures"] else 0)
