@@ -91,6 +91,24 @@ proptest! {
     }
 
     #[test]
+    fn random_opcode_streams_never_panic(ops in prop::collection::vec(prop_oneof![
+        3 => prop::sample::select(b"().0123NJKMUTCBXa]el}dsucibRbpqrghjt".to_vec()),
+        1 => prop::sample::select(vec![0x81u8, 0x85, 0x86, 0x87, 0x88, 0x89, 0x8a, 0x8c, 0x8f, 0x90, 0x91, 0x92, 0x93, 0x94, 0x95]),
+        1 => any::<u8>(),
+    ], 0..300)) {
+        let mut b = vec![0x80, 2];
+        b.extend(&ops);
+        if let Ok(p) = pickle::parse(&b, "fuzz") {
+            let _ = p.array(&p.root);
+            for k in p.keys(&p.root) {
+                if let Some(v) = p.get(&p.root, &k) {
+                    let _ = p.array(v);
+                }
+            }
+        }
+    }
+
+    #[test]
     fn mutated_assets_never_panic((e, cut) in edits()) {
         let b = mutate(&seeds().asset, &e, cut);
         let _ = asset::load_bytes(&b, "fuzz");
