@@ -251,26 +251,22 @@ impl PoseSources {
     /// Draws a pose for `split`: a clip frame with probability `clip_probability`
     /// when the split has clips, otherwise a procedural pose.
     pub fn sample(&self, split: Split, clip_probability: f32, rng: &mut impl Rng) -> SampledPose {
+        // A clip uniformly (motion variety), then a frame of it.
         let clips: Vec<&MotionClip> = self
             .clips
             .iter()
             .filter(|c| c.split == split && !c.frames.is_empty())
             .collect();
-        let total: usize = clips.iter().map(|c| c.frames.len()).sum();
-        if total > 0 && rng.random::<f32>() < clip_probability {
-            let mut k = rng.random_range(0..total);
-            for c in clips {
-                if k < c.frames.len() {
-                    let mut pose = c.frames[k].clone();
-                    pose.translation = [0.0; 3];
-                    return SampledPose {
-                        rig: c.rig,
-                        pose,
-                        source: format!("clip:{}#{k}", c.name),
-                    };
-                }
-                k -= c.frames.len();
-            }
+        if !clips.is_empty() && rng.random::<f32>() < clip_probability {
+            let c = clips[rng.random_range(0..clips.len())];
+            let k = rng.random_range(0..c.frames.len());
+            let mut pose = c.frames[k].clone();
+            pose.translation = [0.0; 3];
+            return SampledPose {
+                rig: c.rig,
+                pose,
+                source: format!("clip:{}#{k}", c.name),
+            };
         }
         SampledPose {
             rig: self.procedural.rig(),

@@ -265,7 +265,22 @@ fn bvh_clips_retarget_and_feed_samples() {
 }
 
 #[test]
-fn packaged_cmu_clips_on_the_default_model() {
+fn builtin_clips_on_the_default_model_are_split_by_clip() {
+    let model = densebody_body::default_model().unwrap();
+    let loaded = clips::builtin_clips(&model).unwrap();
+    let names = |split: Split| -> Vec<String> {
+        loaded
+            .iter()
+            .filter(|c| c.split == split)
+            .map(|c| c.name.clone())
+            .collect()
+    };
+    let (train, test) = (names(Split::Train), names(Split::Test));
+    assert!(train.len() >= 12 && test.len() >= 3, "{train:?} {test:?}");
+    assert!(train.iter().all(|n| !test.contains(n)));
+    assert!(loaded
+        .iter()
+        .all(|c| !c.frames.is_empty() && c.rig == model.smpl24.rig));
     let paths = clips::builtin_clip_paths();
     if paths.len() < 2 {
         assert!(
@@ -273,16 +288,14 @@ fn packaged_cmu_clips_on_the_default_model() {
             "CI must install assimp-testmodels (CMU clips)"
         );
         eprintln!(
-            "skipped: assimp-testmodels not installed ({})",
+            "skipped CMU part: assimp-testmodels not installed ({})",
             clips::CMU_DIR
         );
         return;
     }
-    let model = densebody_body::default_model().unwrap();
-    let loaded = clips::builtin_clips(&model).unwrap();
-    assert_eq!(loaded.len(), 2);
+    assert!(train.contains(&"01_01".to_string()) && test.contains(&"01_03".to_string()));
     assert!(loaded
         .iter()
-        .all(|c| c.frames.len() > 100 && c.rig == model.smpl24.rig));
-    assert_ne!(loaded[0].split, loaded[1].split);
+        .filter(|c| c.name.starts_with("01_"))
+        .all(|c| c.frames.len() > 100));
 }
