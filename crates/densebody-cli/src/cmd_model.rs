@@ -233,6 +233,7 @@ fn info(a: InfoArgs) -> anyhow::Result<()> {
             r.joint_names.len(),
             r.skin.influences
         )?;
+        writeln!(s, "      joints: {}", r.joint_names.join(", "))?;
     }
     writeln!(
         s,
