@@ -7,8 +7,9 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use rayon::prelude::*;
 use serde::Serialize;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 
 /// File extensions taken for photos (compared case-insensitively).
 pub const IMAGE_EXTENSIONS: [&str; 3] = ["jpg", "jpeg", "png"];
@@ -281,24 +282,43 @@ pub fn run_batch(
     on_done: &(dyn Fn(&ReportEntry) + Sync),
 ) -> Result<BatchReport, BatchError> {
     let t0 = Instant::now();
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(opts.jobs.max(1))
-        .build()
-        .map_err(|e| BatchError::Write {
-            path: PathBuf::from("<thread pool>"),
-            source: std::io::Error::other(e),
-        })?;
-    let files: Vec<ReportEntry> = pool.install(|| {
-        items
-            .par_iter()
-            .with_max_len(1)
-            .map(|item| {
+    // Plain worker threads pulling from a shared index, not a rayon pool: work the
+    // per-file operation hands to rayon (the network's kernels) then runs on the
+    // global pool with every core, whatever --jobs is.
+    let next = AtomicUsize::new(0);
+    let slots: Vec<Mutex<Option<ReportEntry>>> = items.iter().map(|_| Mutex::new(None)).collect();
+    std::thread::scope(|scope| {
+        for _ in 0..opts.jobs.max(1).min(items.len().max(1)) {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(item) = items.get(i) else { break };
                 let entry = run_item(item, opts, op);
                 on_done(&entry);
-                entry
-            })
-            .collect()
+                if let Ok(mut slot) = slots[i].lock() {
+                    *slot = Some(entry);
+                }
+            });
+        }
     });
+    let files: Vec<ReportEntry> = slots
+        .into_iter()
+        .zip(items)
+        .map(|(slot, item)| {
+            slot.into_inner()
+                .ok()
+                .flatten()
+                .unwrap_or_else(|| ReportEntry {
+                    input: item.rel.clone(),
+                    outputs: Vec::new(),
+                    status: Status::Failed,
+                    seconds: 0.0,
+                    fit_residual_mm: None,
+                    warnings: Vec::new(),
+                    error: Some("internal error: the worker thread stopped".into()),
+                    exit_code: crate::exit::FAILURE,
+                })
+        })
+        .collect();
     let count = |s| files.iter().filter(|e| e.status == s).count();
     Ok(BatchReport {
         version: 1,
