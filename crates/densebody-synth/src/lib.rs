@@ -16,6 +16,7 @@ pub mod config;
 pub mod degrade;
 pub mod error;
 pub mod fastpose;
+pub mod material;
 pub mod pose;
 pub mod preview;
 pub mod raster;
