@@ -266,8 +266,21 @@ impl Pkl {
         if self.fl == Flavour::Py3Proto4 {
             self.op(0x8f).memoize().op(b'(').text("x").op(0x90);
         } else {
-            let m = if self.fl == Flavour::Py2 { "__builtin__" } else { "builtins" };
-            self.global(m, "set").op(b']').memoize().op(b'(').text("x").op(b'e').op(0x85).memoize().op(b'R').memoize();
+            let m = if self.fl == Flavour::Py2 {
+                "__builtin__"
+            } else {
+                "builtins"
+            };
+            self.global(m, "set")
+                .op(b']')
+                .memoize()
+                .op(b'(')
+                .text("x")
+                .op(b'e')
+                .op(0x85)
+                .memoize()
+                .op(b'R')
+                .memoize();
         }
         self.text("_itr").op(b'N');
         self.text("_depends_on_deps").op(b'}').memoize();
