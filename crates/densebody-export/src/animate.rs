@@ -47,7 +47,13 @@ fn q_f32(q: &UnitQuaternion<f64>) -> [f32; 4] {
 }
 
 /// Animates GLB bytes with `motion`; returns the new GLB bytes and a report.
-pub fn animate_glb_bytes(glb_bytes: &[u8], glb_origin: &str, motion: &Bvh, bvh_origin: &str, name: &str) -> Result<(Vec<u8>, AnimateReport)> {
+pub fn animate_glb_bytes(
+    glb_bytes: &[u8],
+    glb_origin: &str,
+    motion: &Bvh,
+    bvh_origin: &str,
+    name: &str,
+) -> Result<(Vec<u8>, AnimateReport)> {
     let Glb { doc, bin } = parse_glb(glb_bytes, glb_origin)?;
     let glb = Glb { doc, bin };
     let sk = GltfSkeleton::from_glb(&glb, glb_origin)?;
@@ -58,7 +64,9 @@ pub fn animate_glb_bytes(glb_bytes: &[u8], glb_origin: &str, motion: &Bvh, bvh_o
         tails: sk.tails(),
     };
     let rt = bvh::retarget_to_skeleton(motion, &target, bvh_origin).map_err(|e| match e {
-        densebody_body::BodyError::Invalid { path, problem } => ExportError::invalid(path, format!("{problem} (avatar {glb_origin})")),
+        densebody_body::BodyError::Invalid { path, problem } => {
+            ExportError::invalid(path, format!("{problem} (avatar {glb_origin})"))
+        }
         e => e.into(),
     })?;
     let nf = rt.world_deltas.len();
@@ -91,10 +99,20 @@ pub fn animate_glb_bytes(glb_bytes: &[u8], glb_origin: &str, motion: &Bvh, bvh_o
     }
     use json::accessor::Type;
     let input = b.f32_accessor(&times, Type::Scalar, None, true);
-    let two = b.f32_accessor(&[times[0], *times.last().unwrap_or(&0.0)], Type::Scalar, None, true);
+    let two = b.f32_accessor(
+        &[times[0], *times.last().unwrap_or(&0.0)],
+        Type::Scalar,
+        None,
+        true,
+    );
     let mut samplers = Vec::new();
     let mut channels = Vec::new();
-    let mut push = |b: &mut DocBuilder, node: usize, path: json::animation::Property, values: Vec<f32>, ty: Type, input| {
+    let mut push = |b: &mut DocBuilder,
+                    node: usize,
+                    path: json::animation::Property,
+                    values: Vec<f32>,
+                    ty: Type,
+                    input| {
         let output = b.f32_accessor(&values, ty, None, false);
         samplers.push(json::animation::Sampler {
             extensions: None,
@@ -115,15 +133,24 @@ pub fn animate_glb_bytes(glb_bytes: &[u8], glb_origin: &str, motion: &Bvh, bvh_o
             extras: None,
         });
     };
-    for j in 0..nj {
-        let first = rots[j][0];
-        let constant = rots[j].iter().all(|q| q.iter().zip(&first).all(|(a, b)| (a - b).abs() < 1e-6));
+    for (j, rj) in rots.iter().enumerate() {
+        let first = rj[0];
+        let constant = rj
+            .iter()
+            .all(|q| q.iter().zip(&first).all(|(a, b)| (a - b).abs() < 1e-6));
         let (values, inp): (Vec<f32>, _) = if constant && nf > 1 {
             (first.iter().chain(first.iter()).copied().collect(), two)
         } else {
-            (rots[j].iter().flatten().copied().collect(), input)
+            (rj.iter().flatten().copied().collect(), input)
         };
-        push(&mut b, sk.nodes[j], json::animation::Property::Rotation, values, Type::Vec4, inp);
+        push(
+            &mut b,
+            sk.nodes[j],
+            json::animation::Property::Rotation,
+            values,
+            Type::Vec4,
+            inp,
+        );
     }
     let inv_parent = crate::skeleton::rigid_inverse(&sk.root_parent_world);
     let root_t: Vec<f32> = rt
@@ -134,7 +161,14 @@ pub fn animate_glb_bytes(glb_bytes: &[u8], glb_origin: &str, motion: &Bvh, bvh_o
             [l.x as f32, l.y as f32, l.z as f32]
         })
         .collect();
-    push(&mut b, sk.nodes[0], json::animation::Property::Translation, root_t, Type::Vec3, input);
+    push(
+        &mut b,
+        sk.nodes[0],
+        json::animation::Property::Translation,
+        root_t,
+        Type::Vec3,
+        input,
+    );
     b.root.animations.push(json::Animation {
         extensions: None,
         extras: None,
@@ -143,9 +177,14 @@ pub fn animate_glb_bytes(glb_bytes: &[u8], glb_origin: &str, motion: &Bvh, bvh_o
         samplers,
     });
     let mapped = (0..nj)
-        .filter_map(|j| rt.mapping[j].map(|bj| (sk.names[j].clone(), motion.joints[bj].name.clone())))
+        .filter_map(|j| {
+            rt.mapping[j].map(|bj| (sk.names[j].clone(), motion.joints[bj].name.clone()))
+        })
         .collect();
-    let unmapped = (0..nj).filter(|&j| rt.mapping[j].is_none()).map(|j| sk.names[j].clone()).collect();
+    let unmapped = (0..nj)
+        .filter(|&j| rt.mapping[j].is_none())
+        .map(|j| sk.names[j].clone())
+        .collect();
     let report = AnimateReport {
         frames: nf,
         fps: rt.fps,
@@ -162,8 +201,18 @@ pub fn animate_glb_bytes(glb_bytes: &[u8], glb_origin: &str, motion: &Bvh, bvh_o
 pub fn animate_glb(avatar: &Path, motion: &Path, out: &Path) -> Result<AnimateReport> {
     let bytes = std::fs::read(avatar).map_err(|e| ExportError::io(avatar, e))?;
     let m = bvh::load(motion)?;
-    let name = motion.file_stem().and_then(|s| s.to_str()).unwrap_or("motion").to_string();
-    let (glb, report) = animate_glb_bytes(&bytes, &avatar.display().to_string(), &m, &motion.display().to_string(), &name)?;
+    let name = motion
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("motion")
+        .to_string();
+    let (glb, report) = animate_glb_bytes(
+        &bytes,
+        &avatar.display().to_string(),
+        &m,
+        &motion.display().to_string(),
+        &name,
+    )?;
     crate::write_atomic(out, &glb)?;
     Ok(report)
 }

@@ -10,12 +10,13 @@ const CHUNK_BIN: u32 = 0x004E_4942;
 
 /// Builds a GLB from the document JSON and the binary buffer.
 pub fn to_glb(doc: &json::Root, bin: &[u8]) -> Result<Vec<u8>> {
-    let mut js = json::serialize::to_vec(doc).map_err(|e| ExportError::Param(format!("cannot encode glTF JSON: {e}")))?;
+    let mut js = json::serialize::to_vec(doc)
+        .map_err(|e| ExportError::Param(format!("cannot encode glTF JSON: {e}")))?;
     while js.len() % 4 != 0 {
         js.push(b' ');
     }
     let mut bin = bin.to_vec();
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
     let total = 12 + 8 + js.len() + if bin.is_empty() { 0 } else { 8 + bin.len() };
@@ -57,7 +58,8 @@ pub fn parse_glb(bytes: &[u8], origin: &str) -> Result<Glb> {
     if u32_at(bytes, 16) != Some(CHUNK_JSON) || bytes.len() < 20 + len {
         return Err(bad("first GLB chunk is not a complete JSON chunk"));
     }
-    let doc: json::Root = json::deserialize::from_slice(&bytes[20..20 + len]).map_err(|e| bad(&format!("bad glTF JSON: {e}")))?;
+    let doc: json::Root = json::deserialize::from_slice(&bytes[20..20 + len])
+        .map_err(|e| bad(&format!("bad glTF JSON: {e}")))?;
     let at = 20 + len;
     let bin = match (u32_at(bytes, at), u32_at(bytes, at + 4)) {
         (Some(n), Some(CHUNK_BIN)) => bytes
@@ -73,9 +75,20 @@ impl Glb {
     /// Reads accessor `index` as f32 components (normalised ints are scaled to [0, 1]).
     pub fn read_f32(&self, index: usize, origin: &str) -> Result<Vec<f32>> {
         let bad = |p: String| ExportError::invalid(origin, p);
-        let acc = self.doc.accessors.get(index).ok_or_else(|| bad(format!("accessor {index} missing")))?;
-        let view_i = acc.buffer_view.ok_or_else(|| bad(format!("accessor {index} has no buffer view")))?.value();
-        let view = self.doc.buffer_views.get(view_i).ok_or_else(|| bad(format!("buffer view {view_i} missing")))?;
+        let acc = self
+            .doc
+            .accessors
+            .get(index)
+            .ok_or_else(|| bad(format!("accessor {index} missing")))?;
+        let view_i = acc
+            .buffer_view
+            .ok_or_else(|| bad(format!("accessor {index} has no buffer view")))?
+            .value();
+        let view = self
+            .doc
+            .buffer_views
+            .get(view_i)
+            .ok_or_else(|| bad(format!("buffer view {view_i} missing")))?;
         let ct = match acc.component_type {
             json::validation::Checked::Valid(c) => c.0,
             _ => return Err(bad(format!("accessor {index}: bad component type"))),
@@ -86,8 +99,12 @@ impl Glb {
         };
         let n = acc.count.0 as usize * ty.multiplicity();
         let size = ct.size();
-        let stride = view.byte_stride.map(|s| s.0).unwrap_or(size * ty.multiplicity());
-        let start = view.byte_offset.map_or(0, |o| o.0 as usize) + acc.byte_offset.map_or(0, |o| o.0 as usize);
+        let stride = view
+            .byte_stride
+            .map(|s| s.0)
+            .unwrap_or(size * ty.multiplicity());
+        let start = view.byte_offset.map_or(0, |o| o.0 as usize)
+            + acc.byte_offset.map_or(0, |o| o.0 as usize);
         let per = ty.multiplicity();
         let mut out = Vec::with_capacity(n);
         for e in 0..acc.count.0 as usize {

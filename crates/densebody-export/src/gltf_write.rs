@@ -29,8 +29,12 @@ impl DocBuilder {
     }
 
     /// Appends bytes as a new buffer view (4-byte aligned).
-    pub fn view(&mut self, bytes: &[u8], target: Option<json::buffer::Target>) -> Index<json::buffer::View> {
-        while self.bin.len() % 4 != 0 {
+    pub fn view(
+        &mut self,
+        bytes: &[u8],
+        target: Option<json::buffer::Target>,
+    ) -> Index<json::buffer::View> {
+        while !self.bin.len().is_multiple_of(4) {
             self.bin.push(0);
         }
         let offset = self.bin.len();
@@ -48,7 +52,13 @@ impl DocBuilder {
     }
 
     /// Appends an accessor over `values` (f32), `per` components per element.
-    pub fn f32_accessor(&mut self, values: &[f32], ty: json::accessor::Type, target: Option<json::buffer::Target>, bounds: bool) -> Index<json::accessor::Accessor> {
+    pub fn f32_accessor(
+        &mut self,
+        values: &[f32],
+        ty: json::accessor::Type,
+        target: Option<json::buffer::Target>,
+        bounds: bool,
+    ) -> Index<json::accessor::Accessor> {
         let per = ty.multiplicity();
         let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
         let view = self.view(&bytes, target);
@@ -65,7 +75,14 @@ impl DocBuilder {
         } else {
             (None, None)
         };
-        self.accessor(view, values.len() / per, json::accessor::ComponentType::F32, ty, min, max)
+        self.accessor(
+            view,
+            values.len() / per,
+            json::accessor::ComponentType::F32,
+            ty,
+            min,
+            max,
+        )
     }
 
     fn accessor(
@@ -95,7 +112,7 @@ impl DocBuilder {
 
     /// The finished buffer entry (call once, after all views).
     fn finish_buffer(&mut self, uri: Option<String>) {
-        while self.bin.len() % 4 != 0 {
+        while !self.bin.len().is_multiple_of(4) {
             self.bin.push(0);
         }
         let b = json::Buffer {
@@ -149,7 +166,10 @@ pub fn build(avatar: &Avatar<'_>, opts: &ExportOptions) -> Result<(DocBuilder, P
         root: json::Root {
             asset: json::Asset {
                 generator: Some(format!("densebody {}", env!("CARGO_PKG_VERSION"))),
-                copyright: Some(format!("Body model '{}': {}", avatar.model.name, avatar.model.licence)),
+                copyright: Some(format!(
+                    "Body model '{}': {}",
+                    avatar.model.name, avatar.model.licence
+                )),
                 ..Default::default()
             },
             ..Default::default()
@@ -161,11 +181,20 @@ pub fn build(avatar: &Avatar<'_>, opts: &ExportOptions) -> Result<(DocBuilder, P
     use json::mesh::Semantic;
     let flat3 = |v: &[[f32; 3]]| v.iter().flatten().copied().collect::<Vec<f32>>();
     let mut attrs = BTreeMap::new();
-    attrs.insert(Valid(Semantic::Positions), d.f32_accessor(&flat3(&p.positions), Type::Vec3, Some(ArrayBuffer), true));
-    attrs.insert(Valid(Semantic::Normals), d.f32_accessor(&flat3(&p.normals), Type::Vec3, Some(ArrayBuffer), false));
+    attrs.insert(
+        Valid(Semantic::Positions),
+        d.f32_accessor(&flat3(&p.positions), Type::Vec3, Some(ArrayBuffer), true),
+    );
+    attrs.insert(
+        Valid(Semantic::Normals),
+        d.f32_accessor(&flat3(&p.normals), Type::Vec3, Some(ArrayBuffer), false),
+    );
     if let Some(uv) = &p.uvs {
         let flat: Vec<f32> = uv.iter().flatten().copied().collect();
-        attrs.insert(Valid(Semantic::TexCoords(0)), d.f32_accessor(&flat, Type::Vec2, Some(ArrayBuffer), false));
+        attrs.insert(
+            Valid(Semantic::TexCoords(0)),
+            d.f32_accessor(&flat, Type::Vec2, Some(ArrayBuffer), false),
+        );
     }
     let k = p.influences;
     let nv = p.positions.len();
@@ -179,9 +208,19 @@ pub fn build(avatar: &Avatar<'_>, opts: &ExportOptions) -> Result<(DocBuilder, P
             }
         }
         let view = d.view(&jb, Some(ArrayBuffer));
-        let ja = d.accessor(view, nv, json::accessor::ComponentType::U16, Type::Vec4, None, None);
+        let ja = d.accessor(
+            view,
+            nv,
+            json::accessor::ComponentType::U16,
+            Type::Vec4,
+            None,
+            None,
+        );
         attrs.insert(Valid(Semantic::Joints(set as u32)), ja);
-        attrs.insert(Valid(Semantic::Weights(set as u32)), d.f32_accessor(&wv, Type::Vec4, Some(ArrayBuffer), false));
+        attrs.insert(
+            Valid(Semantic::Weights(set as u32)),
+            d.f32_accessor(&wv, Type::Vec4, Some(ArrayBuffer), false),
+        );
     }
     let idx_bytes: Vec<u8> = p.indices.iter().flat_map(|i| i.to_le_bytes()).collect();
     let iview = d.view(&idx_bytes, Some(ElementArrayBuffer));
@@ -337,6 +376,7 @@ pub fn write_gltf(avatar: &Avatar<'_>, opts: &ExportOptions, path: &Path) -> Res
     let bin_name = format!("{stem}.bin");
     d.finish_buffer(Some(bin_name.clone()));
     write_atomic(&path.with_file_name(&bin_name), &d.bin)?;
-    let js = json::serialize::to_string_pretty(&d.root).map_err(|e| ExportError::Param(format!("cannot encode glTF JSON: {e}")))?;
+    let js = json::serialize::to_string_pretty(&d.root)
+        .map_err(|e| ExportError::Param(format!("cannot encode glTF JSON: {e}")))?;
     write_atomic(path, js.as_bytes())
 }

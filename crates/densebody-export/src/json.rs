@@ -31,7 +31,10 @@ impl<'de, T: Deserialize<'de>> Deserialize<'de> for NamedPoints<T> {
             fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
                 f.write_str("an object of named points")
             }
-            fn visit_map<A: MapAccess<'de>>(self, mut a: A) -> std::result::Result<Self::Value, A::Error> {
+            fn visit_map<A: MapAccess<'de>>(
+                self,
+                mut a: A,
+            ) -> std::result::Result<Self::Value, A::Error> {
                 let mut out = Vec::new();
                 while let Some((k, v)) = a.next_entry()? {
                     out.push((k, v));
@@ -47,9 +50,18 @@ impl<T> NamedPoints<T> {
     /// Pairs the 24 SMPL names with `values` (in SMPL order).
     pub fn smpl24(values: Vec<T>) -> Result<Self> {
         if values.len() != 24 {
-            return Err(ExportError::Param(format!("{} joints given, expected the 24 SMPL joints", values.len())));
+            return Err(ExportError::Param(format!(
+                "{} joints given, expected the 24 SMPL joints",
+                values.len()
+            )));
         }
-        Ok(NamedPoints(SMPL24_NAMES.iter().map(|s| s.to_string()).zip(values).collect()))
+        Ok(NamedPoints(
+            SMPL24_NAMES
+                .iter()
+                .map(|s| s.to_string())
+                .zip(values)
+                .collect(),
+        ))
     }
 }
 
@@ -92,7 +104,10 @@ pub struct Reconstruction {
 fn check_names<T>(p: &NamedPoints<T>, what: &str) -> Result<()> {
     let names: Vec<&str> = p.0.iter().map(|x| x.0.as_str()).collect();
     if names != SMPL24_NAMES {
-        return Err(ExportError::Param(format!("{what} must hold the 24 SMPL joints in order ({})", SMPL24_NAMES.join(", "))));
+        return Err(ExportError::Param(format!(
+            "{what} must hold the 24 SMPL joints in order ({})",
+            SMPL24_NAMES.join(", ")
+        )));
     }
     Ok(())
 }
@@ -102,7 +117,11 @@ impl Reconstruction {
     pub fn validate(&self) -> Result<()> {
         check_names(&self.joints_3d, "joints_3d")?;
         check_names(&self.joints_2d, "joints_2d")?;
-        let finite = self.joints_3d.0.iter().flat_map(|p| p.1)
+        let finite = self
+            .joints_3d
+            .0
+            .iter()
+            .flat_map(|p| p.1)
             .chain(self.joints_2d.0.iter().flat_map(|p| p.1))
             .chain(self.crop_box)
             .chain([self.fit_residual_mm, self.params.s])
@@ -110,10 +129,15 @@ impl Reconstruction {
             .chain(self.params.theta.iter().flatten().copied())
             .all(f32::is_finite);
         if !finite {
-            return Err(ExportError::Param("reconstruction contains NaN or inf".into()));
+            return Err(ExportError::Param(
+                "reconstruction contains NaN or inf".into(),
+            ));
         }
         if self.crop_box[2] <= 0.0 || self.crop_box[3] <= 0.0 {
-            return Err(ExportError::Param(format!("crop_box {:?} has no area", self.crop_box)));
+            return Err(ExportError::Param(format!(
+                "crop_box {:?} has no area",
+                self.crop_box
+            )));
         }
         Ok(())
     }
@@ -121,8 +145,10 @@ impl Reconstruction {
     /// Reads and validates a reconstruction JSON file.
     pub fn load(path: &Path) -> Result<Reconstruction> {
         let text = std::fs::read_to_string(path).map_err(|e| ExportError::io(path, e))?;
-        let r: Reconstruction = serde_json::from_str(&text).map_err(|e| ExportError::invalid(path.display().to_string(), e.to_string()))?;
-        r.validate().map_err(|e| ExportError::invalid(path.display().to_string(), e.to_string()))?;
+        let r: Reconstruction = serde_json::from_str(&text)
+            .map_err(|e| ExportError::invalid(path.display().to_string(), e.to_string()))?;
+        r.validate()
+            .map_err(|e| ExportError::invalid(path.display().to_string(), e.to_string()))?;
         Ok(r)
     }
 }
@@ -130,7 +156,8 @@ impl Reconstruction {
 /// Writes a validated reconstruction as pretty JSON (temp file + rename).
 pub fn write_json(rec: &Reconstruction, path: &Path) -> Result<()> {
     rec.validate()?;
-    let text = serde_json::to_string_pretty(rec).map_err(|e| ExportError::Param(format!("cannot encode JSON: {e}")))?;
+    let text = serde_json::to_string_pretty(rec)
+        .map_err(|e| ExportError::Param(format!("cannot encode JSON: {e}")))?;
     crate::write_atomic(path, text.as_bytes())
 }
 
@@ -150,8 +177,10 @@ mod tests {
                 R: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
                 t: [0.0, 0.0, 3.0],
             },
-            joints_3d: NamedPoints::smpl24((0..24).map(|i| [i as f32, 0.5, 3.0]).collect()).unwrap(),
-            joints_2d: NamedPoints::smpl24((0..24).map(|i| [i as f32 * 10.0, 5.0]).collect()).unwrap(),
+            joints_3d: NamedPoints::smpl24((0..24).map(|i| [i as f32, 0.5, 3.0]).collect())
+                .unwrap(),
+            joints_2d: NamedPoints::smpl24((0..24).map(|i| [i as f32 * 10.0, 5.0]).collect())
+                .unwrap(),
             crop_box: [10.0, 20.0, 300.0, 300.0],
             fit_residual_mm: 4.2,
             source: None,
@@ -166,13 +195,24 @@ mod tests {
         write_json(&r, &p).unwrap();
         let text = std::fs::read_to_string(&p).unwrap();
         let v: serde_json::Value = serde_json::from_str(&text).unwrap();
-        for k in ["joints_3d", "joints_2d", "crop_box", "fit_residual_mm", "params", "body_model", "weights"] {
+        for k in [
+            "joints_3d",
+            "joints_2d",
+            "crop_box",
+            "fit_residual_mm",
+            "params",
+            "body_model",
+            "weights",
+        ] {
             assert!(v.get(k).is_some(), "missing {k}");
         }
         for k in ["beta", "theta", "s", "R", "t"] {
             assert!(v["params"].get(k).is_some(), "missing params.{k}");
         }
-        assert_eq!(v["joints_3d"]["left_wrist"], serde_json::json!([20.0, 0.5, 3.0]));
+        assert_eq!(
+            v["joints_3d"]["left_wrist"],
+            serde_json::json!([20.0, 0.5, 3.0])
+        );
         assert!(text.find("\"pelvis\"").unwrap() < text.find("\"right_hand\"").unwrap());
         assert_eq!(Reconstruction::load(&p).unwrap(), r);
     }

@@ -47,7 +47,9 @@ impl std::str::FromStr for RestPose {
             "fitted" => Ok(RestPose::Fitted),
             "a" => Ok(RestPose::A),
             "t" => Ok(RestPose::T),
-            _ => Err(ExportError::Param(format!("unknown rest pose '{s}' (expected fitted, a or t)"))),
+            _ => Err(ExportError::Param(format!(
+                "unknown rest pose '{s}' (expected fitted, a or t)"
+            ))),
         }
     }
 }
@@ -74,7 +76,9 @@ impl std::str::FromStr for RigPreset {
             "game-engine" => Ok(RigPreset::GameEngine),
             "cmu" => Ok(RigPreset::Cmu),
             "full" => Ok(RigPreset::Full),
-            _ => Err(ExportError::Param(format!("unknown rig '{s}' (expected mixamo, game-engine, cmu or full)"))),
+            _ => Err(ExportError::Param(format!(
+                "unknown rig '{s}' (expected mixamo, game-engine, cmu or full)"
+            ))),
         }
     }
 }
@@ -102,7 +106,12 @@ impl RigPreset {
             "body model '{}' has no '{}' rig (rigs: {})",
             model.name,
             self.rig_name(),
-            model.rigs.iter().map(|r| r.name.as_str()).collect::<Vec<_>>().join(", ")
+            model
+                .rigs
+                .iter()
+                .map(|r| r.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
         )))
     }
 }
@@ -122,10 +131,12 @@ pub struct Avatar<'a> {
 impl<'a> Avatar<'a> {
     /// An avatar whose pose is already on the export rig.
     pub fn new(model: &'a BodyModel, rig: usize, beta: &[f32], pose: Pose) -> Result<Self> {
-        let r = model
-            .rigs
-            .get(rig)
-            .ok_or_else(|| ExportError::Param(format!("rig index {rig} out of range ({} rigs)", model.rigs.len())))?;
+        let r = model.rigs.get(rig).ok_or_else(|| {
+            ExportError::Param(format!(
+                "rig index {rig} out of range ({} rigs)",
+                model.rigs.len()
+            ))
+        })?;
         if pose.rotations.len() != r.joint_names.len() {
             return Err(ExportError::Param(format!(
                 "pose has {} rotations, rig '{}' has {} joints",
@@ -144,7 +155,12 @@ impl<'a> Avatar<'a> {
     }
 
     /// An avatar from a pose on the model's fitting rig, transferred to rig `rig`.
-    pub fn from_fit(model: &'a BodyModel, rig: usize, beta: &[f32], fit_pose: &Pose) -> Result<Self> {
+    pub fn from_fit(
+        model: &'a BodyModel,
+        rig: usize,
+        beta: &[f32],
+        fit_pose: &Pose,
+    ) -> Result<Self> {
         let pose = map_pose(model, model.fit_rig, fit_pose, rig)?;
         Avatar::new(model, rig, beta, pose)
     }
@@ -198,7 +214,10 @@ pub enum Format {
 impl Format {
     /// The format of `path` from its extension.
     pub fn from_path(path: &Path) -> Result<Format> {
-        let ext = path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase());
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(|e| e.to_ascii_lowercase());
         Ok(match ext.as_deref() {
             Some("glb") => Format::Glb,
             Some("gltf") => Format::Gltf,
@@ -237,7 +256,13 @@ pub fn export(avatar: &Avatar<'_>, opts: &ExportOptions, path: &Path) -> Result<
 
 /// Writes the skeleton with the avatar's pose as a one-frame BVH (metres, Y up).
 pub fn write_bvh(avatar: &Avatar<'_>, path: &Path) -> Result<()> {
-    let b = densebody_body::bvh::Bvh::from_rig(avatar.model, avatar.rig, &avatar.beta, std::slice::from_ref(&avatar.pose), 30.0)?;
+    let b = densebody_body::bvh::Bvh::from_rig(
+        avatar.model,
+        avatar.rig,
+        &avatar.beta,
+        std::slice::from_ref(&avatar.pose),
+        30.0,
+    )?;
     write_atomic(path, b.to_text().as_bytes())
 }
 

@@ -12,7 +12,11 @@ pub fn obj_text(avatar: &Avatar<'_>, opts: &ExportOptions) -> Result<String> {
     let p = Prepared::new(avatar, opts)?;
     let verts = p.skinned(&p.pose_world, &[]);
     let mut s = String::new();
-    let _ = writeln!(s, "# densebody avatar: body model '{}' ({})", avatar.model.name, avatar.model.licence);
+    let _ = writeln!(
+        s,
+        "# densebody avatar: body model '{}' ({})",
+        avatar.model.name, avatar.model.licence
+    );
     let _ = writeln!(s, "o {}", opts.name);
     for v in &verts {
         let _ = writeln!(s, "v {:.6} {:.6} {:.6}", v[0], v[1], v[2]);
@@ -47,7 +51,11 @@ fn posed_normals(v: &[[f32; 3]], idx: &[u32]) -> Vec<[f32; 3]> {
         let [a, b, c] = [t[0] as usize, t[1] as usize, t[2] as usize];
         let e1 = [0, 1, 2].map(|k| (v[b][k] - v[a][k]) as f64);
         let e2 = [0, 1, 2].map(|k| (v[c][k] - v[a][k]) as f64);
-        let f = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]];
+        let f = [
+            e1[1] * e2[2] - e1[2] * e2[1],
+            e1[2] * e2[0] - e1[0] * e2[2],
+            e1[0] * e2[1] - e1[1] * e2[0],
+        ];
         for i in [a, b, c] {
             for k in 0..3 {
                 n[i][k] += f[k];

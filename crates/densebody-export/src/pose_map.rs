@@ -16,7 +16,11 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 pub fn joint_correspondence(model: &BodyModel, from: usize, to: usize) -> Result<Vec<usize>> {
     let (rf, rt) = match (model.rigs.get(from), model.rigs.get(to)) {
         (Some(a), Some(b)) => (a, b),
-        _ => return Err(ExportError::Param(format!("rig index {from} or {to} out of range"))),
+        _ => {
+            return Err(ExportError::Param(format!(
+                "rig index {from} or {to} out of range"
+            )))
+        }
     };
     let (nf, nt) = (rf.joint_names.len(), rt.joint_names.len());
     let mut overlap = vec![0f64; nt * nf];
@@ -39,7 +43,11 @@ pub fn joint_correspondence(model: &BodyModel, from: usize, to: usize) -> Result
     let mut map = Vec::with_capacity(nt);
     for j in 0..nt {
         let row = &overlap[j * nf..(j + 1) * nf];
-        let (best, score) = row.iter().enumerate().fold((0, 0.0), |acc, (i, &s)| if s > acc.1 { (i, s) } else { acc });
+        let (best, score) =
+            row.iter().enumerate().fold(
+                (0, 0.0),
+                |acc, (i, &s)| if s > acc.1 { (i, s) } else { acc },
+            );
         map.push(match (score > 0.0, rt.parents[j]) {
             (true, _) => best,
             (false, Some(p)) => map[p],
@@ -68,9 +76,16 @@ pub fn map_pose(model: &BodyModel, from: usize, pose: &Pose, to: usize) -> Resul
     }
     let jf = model.rest_joints(from, &[])?;
     let jt = model.rest_joints(to, &[])?;
-    let rots: Vec<Matrix3<f32>> = pose.rotations.iter().map(|&a| axis_angle_to_matrix(a)).collect();
+    let rots: Vec<Matrix3<f32>> = pose
+        .rotations
+        .iter()
+        .map(|&a| axis_angle_to_matrix(a))
+        .collect();
     let gf = forward_kinematics(rf, &jf, &rots, pose.translation);
-    let world: Vec<Matrix3<f32>> = map.iter().map(|&f| gf[f].fixed_view::<3, 3>(0, 0).into_owned()).collect();
+    let world: Vec<Matrix3<f32>> = map
+        .iter()
+        .map(|&f| gf[f].fixed_view::<3, 3>(0, 0).into_owned())
+        .collect();
     let rotations = (0..rt.joint_names.len())
         .map(|j| {
             let local = match rt.parents[j] {
@@ -112,7 +127,11 @@ pub fn t_pose(model: &BodyModel, rig: usize, beta: &[f32]) -> Result<Pose> {
         };
         let target = Vector3::new(side, 0.0, 0.0);
         let v = |i: usize| Vector3::from(heads[i]);
-        let rot = |d: Vector3<f32>| *Rotation3::rotation_between(&d.normalize(), &target).unwrap_or_else(Rotation3::identity).matrix();
+        let rot = |d: Vector3<f32>| {
+            *Rotation3::rotation_between(&d.normalize(), &target)
+                .unwrap_or_else(Rotation3::identity)
+                .matrix()
+        };
         let rs = rot(v(e) - v(s));
         // The elbow's parent frame is the shoulder's (joints in between stay unrotated).
         let re = rot(v(w) - v(e));
@@ -138,8 +157,14 @@ mod tests {
         let map = joint_correspondence(&m, body, mix).unwrap();
         let name = |r: usize, j: usize| m.rigs[r].joint_names[j].as_str();
         let find = |r: usize, n: &str| m.rigs[r].joint_names.iter().position(|x| x == n).unwrap();
-        assert_eq!(name(body, map[find(mix, "mixamorig:LeftForeArm")]), "lowerarm01.L");
-        assert_eq!(name(body, map[find(mix, "mixamorig:RightLeg")]), "lowerleg01.R");
+        assert_eq!(
+            name(body, map[find(mix, "mixamorig:LeftForeArm")]),
+            "lowerarm01.L"
+        );
+        assert_eq!(
+            name(body, map[find(mix, "mixamorig:RightLeg")]),
+            "lowerleg01.R"
+        );
         assert_eq!(name(body, map[find(mix, "mixamorig:Head")]), "head");
     }
 
@@ -149,7 +174,13 @@ mod tests {
         let body = m.fit_rig;
         let nb = m.rigs[body].joint_names.len();
         let mut pose = Pose::rest(nb);
-        let idx = |n: &str| m.rigs[body].joint_names.iter().position(|x| x == n).unwrap();
+        let idx = |n: &str| {
+            m.rigs[body]
+                .joint_names
+                .iter()
+                .position(|x| x == n)
+                .unwrap()
+        };
         pose.rotations[idx("lowerarm01.L")] = [0.0, 0.0, 1.0];
         pose.rotations[idx("upperleg01.R")] = [-0.8, 0.0, 0.0];
         pose.rotations[0] = [0.0, 0.5, 0.0];
@@ -180,11 +211,26 @@ mod tests {
             let p = t_pose(&m, r, &[]).unwrap();
             let posed = m.pose(r, &[], &p).unwrap();
             let smpl = smpl_index(&m.rigs[r].joint_names);
-            let at = |s: usize| Vector3::from(posed.joints[smpl.iter().position(|&x| x == Some(s)).unwrap()]);
+            let at = |s: usize| {
+                Vector3::from(posed.joints[smpl.iter().position(|&x| x == Some(s)).unwrap()])
+            };
             for (a, b) in [(16, 18), (18, 20), (17, 19), (19, 21)] {
                 let d = (at(b) - at(a)).normalize();
-                assert!(d.y.abs() < 1e-3 && d.z.abs() < 1e-3, "{rig}: {a}->{b} {d:?}");
+                assert!(
+                    d.y.abs() < 1e-3 && d.z.abs() < 1e-3,
+                    "{rig}: {a}->{b} {d:?}"
+                );
             }
+        }
+    }
+
+    #[test]
+    fn every_rig_names_all_24_smpl_joints() {
+        let m = model();
+        for r in &m.rigs {
+            let mut got: Vec<usize> = smpl_index(&r.joint_names).into_iter().flatten().collect();
+            got.sort();
+            assert_eq!(got, (0..24).collect::<Vec<_>>(), "rig {}", r.name);
         }
     }
 

@@ -52,7 +52,11 @@ fn transform(m: &Matrix4<f64>, p: &Vector3<f64>) -> Vector3<f64> {
 /// Orthonormal frame with +Y along `dir` and a stable roll (+Z kept forward where it can).
 pub fn frame_from_y(dir: &Vector3<f64>) -> Matrix3<f64> {
     let y = dir.normalize();
-    let reference = if y.z.abs() > 0.9 { Vector3::y() } else { Vector3::z() };
+    let reference = if y.z.abs() > 0.9 {
+        Vector3::y()
+    } else {
+        Vector3::z()
+    };
     let x = y.cross(&reference).normalize();
     let z = x.cross(&y);
     Matrix3::from_columns(&[x, y, z])
@@ -69,13 +73,25 @@ pub fn rigid_inverse(m: &Matrix4<f64>) -> Matrix4<f64> {
 
 fn fk(avatar: &Avatar<'_>, pose: &Pose, rest: &[[f32; 3]]) -> Vec<Matrix4<f64>> {
     let rig = &avatar.model.rigs[avatar.rig];
-    let rots: Vec<Matrix3<f32>> = pose.rotations.iter().map(|&a| axis_angle_to_matrix(a)).collect();
-    forward_kinematics(rig, rest, &rots, pose.translation).iter().map(|g| g.cast::<f64>()).collect()
+    let rots: Vec<Matrix3<f32>> = pose
+        .rotations
+        .iter()
+        .map(|&a| axis_angle_to_matrix(a))
+        .collect();
+    forward_kinematics(rig, rest, &rots, pose.translation)
+        .iter()
+        .map(|g| g.cast::<f64>())
+        .collect()
 }
 
 /// Top-`k` weights of vertex `v`, renormalised so that the f32 sum is 1.
 fn top_k(joints: &[u16], weights: &[f32], k: usize) -> (Vec<u16>, Vec<f32>) {
-    let mut pairs: Vec<(u16, f32)> = joints.iter().copied().zip(weights.iter().copied()).filter(|p| p.1 > 0.0).collect();
+    let mut pairs: Vec<(u16, f32)> = joints
+        .iter()
+        .copied()
+        .zip(weights.iter().copied())
+        .filter(|p| p.1 > 0.0)
+        .collect();
     pairs.sort_by(|a, b| b.1.total_cmp(&a.1));
     pairs.truncate(k);
     let sum: f64 = pairs.iter().map(|p| p.1 as f64).sum();
@@ -117,7 +133,10 @@ impl Prepared {
         let model = avatar.model;
         let rig = &model.rigs[avatar.rig];
         if opts.influences != 4 && opts.influences != 8 {
-            return Err(ExportError::Param(format!("influences must be 4 or 8, got {}", opts.influences)));
+            return Err(ExportError::Param(format!(
+                "influences must be 4 or 8, got {}",
+                opts.influences
+            )));
         }
         let nj = rig.joint_names.len();
         let rest_heads = model.rest_joints(avatar.rig, &avatar.beta)?;
@@ -138,8 +157,13 @@ impl Prepared {
             .zip(&rest_heads)
             .map(|(g, j)| g * Matrix4::new_translation(&-v3(*j)))
             .collect();
-        let heads: Vec<Vector3<f64>> = g_bind.iter().map(|g| g.fixed_view::<3, 1>(0, 3).into_owned()).collect();
-        let tails: Vec<Vector3<f64>> = (0..nj).map(|c| transform(&s_bind[c], &v3(rest_tails[c]))).collect();
+        let heads: Vec<Vector3<f64>> = g_bind
+            .iter()
+            .map(|g| g.fixed_view::<3, 1>(0, 3).into_owned())
+            .collect();
+        let tails: Vec<Vector3<f64>> = (0..nj)
+            .map(|c| transform(&s_bind[c], &v3(rest_tails[c])))
+            .collect();
         let mut children: Vec<Vec<usize>> = vec![Vec::new(); nj];
         for (c, p) in rig.parents.iter().enumerate() {
             if let Some(p) = p {
@@ -155,7 +179,11 @@ impl Prepared {
                 .iter()
                 .copied()
                 .filter(|&k| (heads[k] - heads[c]).norm() > min_len)
-                .min_by(|&a, &b| (heads[a] - tails[c]).norm().total_cmp(&(heads[b] - tails[c]).norm()));
+                .min_by(|&a, &b| {
+                    (heads[a] - tails[c])
+                        .norm()
+                        .total_cmp(&(heads[b] - tails[c]).norm())
+                });
             let d = match child {
                 Some(k) => heads[k] - heads[c],
                 None if (tails[c] - heads[c]).norm() > min_len => tails[c] - heads[c],
@@ -167,7 +195,9 @@ impl Prepared {
             w.fixed_view_mut::<3, 1>(0, 3).copy_from(&heads[c]);
             bind_world.push(w);
         }
-        let pose_world: Vec<Matrix4<f64>> = (0..nj).map(|c| g_pose[c] * rigid_inverse(&g_bind[c]) * bind_world[c]).collect();
+        let pose_world: Vec<Matrix4<f64>> = (0..nj)
+            .map(|c| g_pose[c] * rigid_inverse(&g_bind[c]) * bind_world[c])
+            .collect();
 
         // Bind mesh: LBS of the shaped rest mesh with the bind pose (all weights).
         let shaped = model.shaped_vertices(&avatar.beta)?;
@@ -192,8 +222,8 @@ impl Prepared {
             Some(uv) => {
                 let mut key_to_out = std::collections::HashMap::new();
                 for (f, face) in model.faces.iter().enumerate() {
-                    for k in 0..3 {
-                        let key = (face[k], uv.face_uvs[f][k]);
+                    for (&v, &t) in face.iter().zip(&uv.face_uvs[f]) {
+                        let key = (v, t);
                         let next = src_vertex.len() as u32;
                         let o = *key_to_out.entry(key).or_insert_with(|| {
                             src_vertex.push(key.0);
@@ -217,13 +247,20 @@ impl Prepared {
             })
             .collect();
         let normals = vertex_normals(&positions, &indices);
-        let uvs = model.uv.as_ref().map(|_| uv_of.iter().map(|t| [t[0], 1.0 - t[1]]).collect());
+        let uvs = model
+            .uv
+            .as_ref()
+            .map(|_| uv_of.iter().map(|t| [t[0], 1.0 - t[1]]).collect());
         let k = opts.influences;
         let mut joints = Vec::with_capacity(src_vertex.len() * k);
         let mut weights = Vec::with_capacity(src_vertex.len() * k);
         for &v in &src_vertex {
             let v = v as usize;
-            let (j, w) = top_k(&rig.skin.joints[v * m..(v + 1) * m], &rig.skin.weights[v * m..(v + 1) * m], k);
+            let (j, w) = top_k(
+                &rig.skin.joints[v * m..(v + 1) * m],
+                &rig.skin.weights[v * m..(v + 1) * m],
+                k,
+            );
             joints.extend(j);
             weights.extend(w);
         }
@@ -236,7 +273,11 @@ impl Prepared {
                     .iter()
                     .map(|&v| {
                         let v = v as usize;
-                        let d = Vector3::new(dirs[v * 3] as f64, dirs[v * 3 + 1] as f64, dirs[v * 3 + 2] as f64);
+                        let d = Vector3::new(
+                            dirs[v * 3] as f64,
+                            dirs[v * 3 + 1] as f64,
+                            dirs[v * 3 + 2] as f64,
+                        );
                         let r = bind_mats[v].fixed_view::<3, 3>(0, 0) * d;
                         [r.x as f32, r.y as f32, r.z as f32]
                     })
@@ -270,7 +311,10 @@ impl Prepared {
                     None => world[c],
                 };
                 let r = nalgebra::Rotation3::from_matrix(&l.fixed_view::<3, 3>(0, 0).into_owned());
-                (l.fixed_view::<3, 1>(0, 3).into_owned(), UnitQuaternion::from_rotation_matrix(&r))
+                (
+                    l.fixed_view::<3, 1>(0, 3).into_owned(),
+                    UnitQuaternion::from_rotation_matrix(&r),
+                )
             })
             .collect()
     }
@@ -283,7 +327,11 @@ impl Prepared {
     /// glTF skinning of the bind mesh with node frames `world` (what a viewer shows),
     /// with morph weights `morph_weights` (empty: none).
     pub fn skinned(&self, world: &[Matrix4<f64>], morph_weights: &[f32]) -> Vec<[f32; 3]> {
-        let joint_mats: Vec<Matrix4<f64>> = world.iter().zip(self.inverse_bind()).map(|(w, ibm)| w * ibm).collect();
+        let joint_mats: Vec<Matrix4<f64>> = world
+            .iter()
+            .zip(self.inverse_bind())
+            .map(|(w, ibm)| w * ibm)
+            .collect();
         let k = self.influences;
         (0..self.positions.len())
             .map(|i| {
@@ -306,7 +354,10 @@ impl Prepared {
 
     /// World head positions of the nodes `world`.
     pub fn heads(world: &[Matrix4<f64>]) -> Vec<[f64; 3]> {
-        world.iter().map(|w| [w[(0, 3)], w[(1, 3)], w[(2, 3)]]).collect()
+        world
+            .iter()
+            .map(|w| [w[(0, 3)], w[(1, 3)], w[(2, 3)]])
+            .collect()
     }
 }
 

@@ -42,12 +42,29 @@ fn raster(t: [[f32; 2]; 3], w: usize, h: usize, mut f: impl FnMut(usize, usize, 
     if area.abs() < 1e-12 {
         return;
     }
-    let lo = |k: usize| t.iter().map(|p| p[k]).fold(f32::INFINITY, f32::min).floor().max(0.0) as usize;
-    let hi = |k: usize, n: usize| (t.iter().map(|p| p[k]).fold(f32::NEG_INFINITY, f32::max).ceil().max(0.0) as usize).min(n);
+    let lo = |k: usize| {
+        t.iter()
+            .map(|p| p[k])
+            .fold(f32::INFINITY, f32::min)
+            .floor()
+            .max(0.0) as usize
+    };
+    let hi = |k: usize, n: usize| {
+        (t.iter()
+            .map(|p| p[k])
+            .fold(f32::NEG_INFINITY, f32::max)
+            .ceil()
+            .max(0.0) as usize)
+            .min(n)
+    };
     for y in lo(1)..hi(1, h) {
         for x in lo(0)..hi(0, w) {
             let p = [x as f32 + 0.5, y as f32 + 0.5];
-            let b = [edge(t[1], t[2], p) / area, edge(t[2], t[0], p) / area, edge(t[0], t[1], p) / area];
+            let b = [
+                edge(t[1], t[2], p) / area,
+                edge(t[2], t[0], p) / area,
+                edge(t[0], t[1], p) / area,
+            ];
             if b.iter().all(|&v| v >= -1e-4) {
                 f(x, y, b);
             }
@@ -59,7 +76,10 @@ impl ZBuffer {
     fn new(model: &BodyModel, img: &[[f32; 3]], w: u32, h: u32) -> ZBuffer {
         // At most ~1024 px on the long side: plenty for visibility.
         let scale = (1024.0 / w.max(h) as f32).min(1.0);
-        let (w, h) = (((w as f32) * scale).ceil() as usize, ((h as f32) * scale).ceil() as usize);
+        let (w, h) = (
+            ((w as f32) * scale).ceil() as usize,
+            ((h as f32) * scale).ceil() as usize,
+        );
         let mut depth = vec![f32::INFINITY; w * h];
         for f in &model.faces {
             let t = f.map(|v| [img[v as usize][0] * scale, img[v as usize][1] * scale]);
@@ -89,9 +109,20 @@ fn bilinear(img: &RgbImage, x: f32, y: f32) -> [f32; 3] {
     let (fx, fy) = (x - 0.5, y - 0.5);
     let (x0, y0) = (fx.floor() as i64, fy.floor() as i64);
     let (ax, ay) = (fx - x0 as f32, fy - y0 as f32);
-    let px = |x: i64, y: i64| img.get_pixel(x.clamp(0, w - 1) as u32, y.clamp(0, h - 1) as u32).0.map(f32::from);
-    let (a, b, c, d) = (px(x0, y0), px(x0 + 1, y0), px(x0, y0 + 1), px(x0 + 1, y0 + 1));
-    [0, 1, 2].map(|k| (a[k] * (1.0 - ax) + b[k] * ax) * (1.0 - ay) + (c[k] * (1.0 - ax) + d[k] * ax) * ay)
+    let px = |x: i64, y: i64| {
+        img.get_pixel(x.clamp(0, w - 1) as u32, y.clamp(0, h - 1) as u32)
+            .0
+            .map(f32::from)
+    };
+    let (a, b, c, d) = (
+        px(x0, y0),
+        px(x0 + 1, y0),
+        px(x0, y0 + 1),
+        px(x0 + 1, y0 + 1),
+    );
+    [0, 1, 2].map(|k| {
+        (a[k] * (1.0 - ax) + b[k] * ax) * (1.0 - ay) + (c[k] * (1.0 - ax) + d[k] * ax) * ay
+    })
 }
 
 /// Push-pull fill of the texels with weight 0.
@@ -119,9 +150,12 @@ fn push_pull(col: &mut [[f32; 3]], wt: &mut [f32], size: usize) {
             *c = c.map(|v| v / w);
         }
     }
-    let w2: Vec<f32> = w2.iter().map(|&w| if w > 0.0 { 1.0 } else { 0.0 }).collect();
+    let w2: Vec<f32> = w2
+        .iter()
+        .map(|&w| if w > 0.0 { 1.0 } else { 0.0 })
+        .collect();
     let mut w2 = w2;
-    if w2.iter().any(|&w| w == 0.0) && w2.iter().any(|&w| w > 0.0) {
+    if w2.contains(&0.0) && w2.iter().any(|&w| w > 0.0) {
         push_pull(&mut c2, &mut w2, half);
     }
     for y in 0..size {
@@ -141,23 +175,41 @@ pub fn bake_texture(model: &BodyModel, src: &TextureSource<'_>, size: u32) -> Re
 }
 
 /// [`bake_texture`] with fill statistics.
-pub fn bake_texture_stats(model: &BodyModel, src: &TextureSource<'_>, size: u32) -> Result<(RgbImage, BakeStats)> {
-    let uv = model
-        .uv
-        .as_ref()
-        .ok_or_else(|| ExportError::Param(format!("body model '{}' has no UV layout: cannot bake a texture", model.name)))?;
+pub fn bake_texture_stats(
+    model: &BodyModel,
+    src: &TextureSource<'_>,
+    size: u32,
+) -> Result<(RgbImage, BakeStats)> {
+    let uv = model.uv.as_ref().ok_or_else(|| {
+        ExportError::Param(format!(
+            "body model '{}' has no UV layout: cannot bake a texture",
+            model.name
+        ))
+    })?;
     let img = src.vertex_image;
     if img.len() != model.num_vertices() {
-        return Err(ExportError::Param(format!("{} vertex image positions given, the model has {} vertices", img.len(), model.num_vertices())));
+        return Err(ExportError::Param(format!(
+            "{} vertex image positions given, the model has {} vertices",
+            img.len(),
+            model.num_vertices()
+        )));
     }
     if img.iter().flatten().any(|x| !x.is_finite()) {
-        return Err(ExportError::Param("vertex image positions contain NaN or inf".into()));
+        return Err(ExportError::Param(
+            "vertex image positions contain NaN or inf".into(),
+        ));
     }
     if !(16..=8192).contains(&size) || src.photo.width() == 0 || src.photo.height() == 0 {
-        return Err(ExportError::Param(format!("texture size {size} must be 16..8192 and the photo non-empty")));
+        return Err(ExportError::Param(format!(
+            "texture size {size} must be 16..8192 and the photo non-empty"
+        )));
     }
     let zb = ZBuffer::new(model, img, src.photo.width(), src.photo.height());
-    let (zmin, zmax) = img.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| (a.min(p[2]), b.max(p[2])));
+    let (zmin, zmax) = img
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| {
+            (a.min(p[2]), b.max(p[2]))
+        });
     let eps = 0.01 * (zmax - zmin).max(1e-6);
     let area = |t: [u32; 3]| {
         let p = t.map(|v| [img[v as usize][0], img[v as usize][1]]);
@@ -192,7 +244,13 @@ pub fn bake_texture_stats(model: &BodyModel, src: &TextureSource<'_>, size: u32)
             if wt[i] > 0.0 {
                 return;
             }
-            let at = |vs: [u32; 3]| [0, 1, 2].map(|k| b[0] * img[vs[0] as usize][k] + b[1] * img[vs[1] as usize][k] + b[2] * img[vs[2] as usize][k]);
+            let at = |vs: [u32; 3]| {
+                [0, 1, 2].map(|k| {
+                    b[0] * img[vs[0] as usize][k]
+                        + b[1] * img[vs[1] as usize][k]
+                        + b[2] * img[vs[2] as usize][k]
+                })
+            };
             let p = at(*f);
             if own_front && zb.visible([p[0], p[1]], p[2], eps) {
                 col[i] = bilinear(src.photo, p[0], p[1]);
@@ -210,10 +268,14 @@ pub fn bake_texture_stats(model: &BodyModel, src: &TextureSource<'_>, size: u32)
     }
     stats.filled = wt.iter().filter(|&&w| w == 0.0).count();
     if stats.from_photo == 0 {
-        return Err(ExportError::Param("no part of the body is visible in the photo: cannot bake a texture".into()));
+        return Err(ExportError::Param(
+            "no part of the body is visible in the photo: cannot bake a texture".into(),
+        ));
     }
     push_pull(&mut col, &mut wt, n);
-    let out = RgbImage::from_fn(size, size, |x, y| Rgb(col[y as usize * n + x as usize].map(|v| v.round().clamp(0.0, 255.0) as u8)));
+    let out = RgbImage::from_fn(size, size, |x, y| {
+        Rgb(col[y as usize * n + x as usize].map(|v| v.round().clamp(0.0, 255.0) as u8))
+    });
     Ok((out, stats))
 }
 

@@ -16,7 +16,16 @@ use std::path::{Path, PathBuf};
 
 /// A USD identifier for a joint name (invalid characters become `_`).
 pub fn usd_identifier(name: &str) -> String {
-    let mut s: String = name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '_' { c } else { '_' }).collect();
+    let mut s: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
     if s.is_empty() || s.starts_with(|c: char| c.is_ascii_digit()) {
         s.insert(0, '_');
     }
@@ -56,7 +65,15 @@ pub fn joint_paths(p: &Prepared) -> Vec<String> {
 
 fn fmt_matrix(m: &Matrix4<f64>) -> String {
     // USD matrices are row-vector: rows are the columns of our column-vector matrix.
-    let row = |c: usize| format!("({}, {}, {}, {})", g(m[(0, c)]), g(m[(1, c)]), g(m[(2, c)]), if c == 3 { "1" } else { "0" });
+    let row = |c: usize| {
+        format!(
+            "({}, {}, {}, {})",
+            g(m[(0, c)]),
+            g(m[(1, c)]),
+            g(m[(2, c)]),
+            if c == 3 { "1" } else { "0" }
+        )
+    };
     format!("( {}, {}, {}, {} )", row(0), row(1), row(2), row(3))
 }
 
@@ -75,7 +92,11 @@ fn v3(p: &[f32; 3]) -> String {
 }
 
 /// The .usda text; `texture_file` is the PNG's path relative to the .usda, if any.
-pub fn usda_text(avatar: &Avatar<'_>, opts: &ExportOptions, texture_file: Option<&str>) -> Result<(String, Prepared)> {
+pub fn usda_text(
+    avatar: &Avatar<'_>,
+    opts: &ExportOptions,
+    texture_file: Option<&str>,
+) -> Result<(String, Prepared)> {
     let p = Prepared::new(avatar, opts)?;
     let root = usd_identifier(&opts.name);
     let paths = joint_paths(&p);
@@ -100,23 +121,46 @@ pub fn usda_text(avatar: &Avatar<'_>, opts: &ExportOptions, texture_file: Option
         .collect();
     let _ = writeln!(s, "    def Skeleton \"Skeleton\" (\n        prepend apiSchemas = [\"SkelBindingAPI\"]\n    )\n    {{");
     let _ = writeln!(s, "        uniform token[] joints = {tokens}");
-    let _ = writeln!(s, "        uniform matrix4d[] bindTransforms = {}", list(&p.bind_world, fmt_matrix));
-    let _ = writeln!(s, "        uniform matrix4d[] restTransforms = {}", list(&rest_m, fmt_matrix));
-    let _ = writeln!(s, "        rel skel:animationSource = </{root}/Skeleton/Pose>\n");
+    let _ = writeln!(
+        s,
+        "        uniform matrix4d[] bindTransforms = {}",
+        list(&p.bind_world, fmt_matrix)
+    );
+    let _ = writeln!(
+        s,
+        "        uniform matrix4d[] restTransforms = {}",
+        list(&rest_m, fmt_matrix)
+    );
+    let _ = writeln!(
+        s,
+        "        rel skel:animationSource = </{root}/Skeleton/Pose>\n"
+    );
     let pose = p.local_trs(&p.pose_world);
     let _ = writeln!(s, "        def SkelAnimation \"Pose\"\n        {{");
     let _ = writeln!(s, "            uniform token[] joints = {tokens}");
-    let tr = list(&pose, |(t, _)| format!("({}, {}, {})", t.x as f32, t.y as f32, t.z as f32));
+    let tr = list(&pose, |(t, _)| {
+        format!("({}, {}, {})", t.x as f32, t.y as f32, t.z as f32)
+    });
     let rot = list(&pose, |(_, q)| {
         let c = q.as_ref().coords;
-        format!("({}, {}, {}, {})", c.w as f32, c.x as f32, c.y as f32, c.z as f32)
+        format!(
+            "({}, {}, {}, {})",
+            c.w as f32, c.x as f32, c.y as f32, c.z as f32
+        )
     });
     let sc = list(&pose, |_| "(1, 1, 1)".to_string());
     // Default values for UsdSkel queries, plus one time sample: Blender's importer
     // only reads time-sampled animation.
-    for (ty, name, v) in [("float3[]", "translations", &tr), ("quatf[]", "rotations", &rot), ("half3[]", "scales", &sc)] {
+    for (ty, name, v) in [
+        ("float3[]", "translations", &tr),
+        ("quatf[]", "rotations", &rot),
+        ("half3[]", "scales", &sc),
+    ] {
         let _ = writeln!(s, "            {ty} {name} = {v}");
-        let _ = writeln!(s, "            {ty} {name}.timeSamples = {{\n                0: {v},\n            }}");
+        let _ = writeln!(
+            s,
+            "            {ty} {name}.timeSamples = {{\n                0: {v},\n            }}"
+        );
     }
     let _ = writeln!(s, "        }}\n    }}\n");
     // Mesh.
@@ -134,10 +178,22 @@ pub fn usda_text(avatar: &Avatar<'_>, opts: &ExportOptions, texture_file: Option
     );
     let _ = writeln!(s, "        uniform bool doubleSided = 0");
     let _ = writeln!(s, "        float3[] extent = [{}, {}]", v3(&lo), v3(&hi));
-    let _ = writeln!(s, "        int[] faceVertexCounts = {}", list(&vec![3; p.indices.len() / 3], |x| x.to_string()));
-    let _ = writeln!(s, "        int[] faceVertexIndices = {}", list(&p.indices, |x| x.to_string()));
+    let _ = writeln!(
+        s,
+        "        int[] faceVertexCounts = {}",
+        list(&vec![3; p.indices.len() / 3], |x| x.to_string())
+    );
+    let _ = writeln!(
+        s,
+        "        int[] faceVertexIndices = {}",
+        list(&p.indices, |x| x.to_string())
+    );
     let _ = writeln!(s, "        point3f[] points = {}", list(&p.positions, v3));
-    let _ = writeln!(s, "        normal3f[] normals = {} (\n            interpolation = \"vertex\"\n        )", list(&p.normals, v3));
+    let _ = writeln!(
+        s,
+        "        normal3f[] normals = {} (\n            interpolation = \"vertex\"\n        )",
+        list(&p.normals, v3)
+    );
     if let Some(uv) = &p.uvs {
         // USD st has v up (like OBJ), glTF has v down.
         let _ = writeln!(
@@ -156,29 +212,50 @@ pub fn usda_text(avatar: &Avatar<'_>, opts: &ExportOptions, texture_file: Option
         "        float[] primvars:skel:jointWeights = {} (\n            elementSize = {k}\n            interpolation = \"vertex\"\n        )",
         list(&p.weights, |x| x.to_string())
     );
-    let _ = writeln!(s, "        matrix4d primvars:skel:geomBindTransform = {}", fmt_matrix(&Matrix4::identity()));
+    let _ = writeln!(
+        s,
+        "        matrix4d primvars:skel:geomBindTransform = {}",
+        fmt_matrix(&Matrix4::identity())
+    );
     let _ = writeln!(s, "        rel skel:skeleton = </{root}/Skeleton>");
     let _ = writeln!(s, "        rel material:binding = </{root}/Looks/skin>");
     let _ = writeln!(s, "        uniform token subdivisionScheme = \"none\"");
     if !p.morphs.is_empty() {
         let names: Vec<String> = p.morphs.iter().map(|m| m.0.clone()).collect();
-        let _ = writeln!(s, "        uniform token[] skel:blendShapes = {}", list(&names, |n| format!("\"{n}\"")));
-        let _ = writeln!(s, "        rel skel:blendShapeTargets = {}", list(&names, |n| format!("</{root}/Body/{n}>")));
+        let _ = writeln!(
+            s,
+            "        uniform token[] skel:blendShapes = {}",
+            list(&names, |n| format!("\"{n}\""))
+        );
+        let _ = writeln!(
+            s,
+            "        rel skel:blendShapeTargets = {}",
+            list(&names, |n| format!("</{root}/Body/{n}>"))
+        );
         for (n, offs) in &p.morphs {
             let _ = writeln!(s, "\n        def BlendShape \"{n}\"\n        {{\n            uniform vector3f[] offsets = {}\n        }}", list(offs, v3));
         }
     }
     let _ = writeln!(s, "    }}\n");
     // Material.
-    let _ = writeln!(s, "    def Scope \"Looks\"\n    {{\n        def Material \"skin\"\n        {{");
-    let _ = writeln!(s, "            token outputs:surface.connect = </{root}/Looks/skin/Surface.outputs:surface>");
+    let _ = writeln!(
+        s,
+        "    def Scope \"Looks\"\n    {{\n        def Material \"skin\"\n        {{"
+    );
+    let _ = writeln!(
+        s,
+        "            token outputs:surface.connect = </{root}/Looks/skin/Surface.outputs:surface>"
+    );
     let _ = writeln!(s, "            def Shader \"Surface\"\n            {{\n                uniform token info:id = \"UsdPreviewSurface\"");
     match texture_file {
         Some(_) => {
             let _ = writeln!(s, "                color3f inputs:diffuseColor.connect = </{root}/Looks/skin/Texture.outputs:rgb>");
         }
         None => {
-            let _ = writeln!(s, "                color3f inputs:diffuseColor = (0.8, 0.62, 0.52)");
+            let _ = writeln!(
+                s,
+                "                color3f inputs:diffuseColor = (0.8, 0.62, 0.52)"
+            );
         }
     }
     let _ = writeln!(s, "                float inputs:metallic = 0\n                float inputs:roughness = 0.8\n                token outputs:surface\n            }}");
@@ -200,7 +277,10 @@ pub fn usda_text(avatar: &Avatar<'_>, opts: &ExportOptions, texture_file: Option
 pub fn write_usda(avatar: &Avatar<'_>, opts: &ExportOptions, path: &Path) -> Result<()> {
     let tex_name = match &opts.texture {
         Some(img) => {
-            let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("avatar");
+            let stem = path
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .unwrap_or("avatar");
             let name = format!("{stem}_texture.png");
             let mut png = Vec::new();
             image::DynamicImage::ImageRgb8(img.clone())
@@ -244,11 +324,18 @@ pub fn write_usd_binary(avatar: &Avatar<'_>, opts: &ExportOptions, path: &Path) 
             path.display()
         ))
     })?;
-    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     let tmp = tempfile_dir(dir)?;
     let usda = tmp.join("avatar.usda");
     write_usda(avatar, opts, &usda)?;
-    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("usdc").to_ascii_lowercase();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("usdc")
+        .to_ascii_lowercase();
     let out_tmp = tmp.join(format!("avatar.{ext}"));
     let script = "import sys\nfrom pxr import Usd, UsdUtils\nsrc, dst = sys.argv[1], sys.argv[2]\nif dst.endswith('.usdz'):\n    c = dst[:-5] + '.usdc'\n    Usd.Stage.Open(src).Export(c)\n    ok = UsdUtils.CreateNewUsdzPackage(c, dst)\nelse:\n    ok = Usd.Stage.Open(src).Export(dst)\nsys.exit(0 if ok else 1)\n";
     let out = std::process::Command::new(&py)
@@ -271,7 +358,13 @@ pub fn write_usd_binary(avatar: &Avatar<'_>, opts: &ExportOptions, path: &Path) 
 }
 
 fn tempfile_dir(dir: &Path) -> Result<PathBuf> {
-    let t = dir.join(format!(".densebody-usd-{}-{}", std::process::id(), std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos())));
+    let t = dir.join(format!(
+        ".densebody-usd-{}-{}",
+        std::process::id(),
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos())
+    ));
     std::fs::create_dir_all(&t).map_err(|e| ExportError::io(&t, e))?;
     Ok(t)
 }

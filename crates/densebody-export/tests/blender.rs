@@ -21,7 +21,11 @@ fn blender_imports_glb_variants() {
     ] {
         let rig = preset.resolve(&m).unwrap();
         let av = Avatar::new(&m, rig, &beta, test_pose(&m, rig)).unwrap();
-        let opts = ExportOptions { rest, shape_keys, ..Default::default() };
+        let opts = ExportOptions {
+            rest,
+            shape_keys,
+            ..Default::default()
+        };
         let f = dir.path().join(format!("{preset:?}_{rest:?}.glb"));
         export(&av, &opts, &f).unwrap();
         let p = Prepared::new(&av, &opts).unwrap();
@@ -39,7 +43,10 @@ fn blender_imports_usda() {
     for (preset, shape_keys) in [(RigPreset::Mixamo, true), (RigPreset::Full, false)] {
         let rig = preset.resolve(&m).unwrap();
         let av = Avatar::new(&m, rig, &[0.3], test_pose(&m, rig)).unwrap();
-        let opts = ExportOptions { shape_keys, ..Default::default() };
+        let opts = ExportOptions {
+            shape_keys,
+            ..Default::default()
+        };
         let f = dir.path().join(format!("{preset:?}.usda"));
         export(&av, &opts, &f).unwrap();
         let mut p = Prepared::new(&av, &opts).unwrap();

@@ -24,7 +24,7 @@ pub struct TargetSkeleton {
     pub parents: Vec<Option<usize>>,
     /// Rest bone heads (joint positions).
     pub heads: Vec<Vector3<f64>>,
-    /// Rest bone tails (for leaf bone directions).
+    /// Rest bone tails (leaf ends count for the floor height).
     pub tails: Vec<Vector3<f64>>,
 }
 
@@ -111,29 +111,6 @@ fn bvh_points(bvh: &Bvh, world: &[super::Rigid]) -> Vec<Vector3<f64>> {
     pts
 }
 
-/// First point below BVH joint `j` (first-child chain or end site) away from its head.
-fn bvh_fallback_dir(
-    bvh: &Bvh,
-    rest: &[super::Rigid],
-    j: usize,
-    min_len: f64,
-) -> Option<Vector3<f64>> {
-    let head = rest[j].1;
-    let mut cur = j;
-    loop {
-        if let Some(e) = bvh.joints[cur].end_site {
-            if let Some(d) = unit(rest[cur].1 + rest[cur].0 * Vector3::from(e) - head, min_len) {
-                return Some(d);
-            }
-        }
-        let child = bvh.joints.iter().position(|c| c.parent == Some(cur))?;
-        if let Some(d) = unit(rest[child].1 - head, min_len) {
-            return Some(d);
-        }
-        cur = child;
-    }
-}
-
 /// Retargets `bvh` onto `target`. Fails if the names do not give at least the pelvis
 /// and ten joints in common.
 pub fn retarget_to_skeleton(
@@ -209,25 +186,26 @@ pub fn retarget_to_skeleton(
     }
     let scale = tgt_h / bvh_h;
 
-    // Rest-pose compensation per target joint.
-    let comp: Vec<Matrix3<f64>> = (0..nt)
-        .map(|j| {
-            let (Some(s), Some(b)) = (tgt_smpl[j], mapping[j]) else {
-                return Matrix3::identity();
-            };
-            let seg = SEGMENT_ENDS[s].iter().find_map(|&k| {
-                let (kb, kt) = (smpl_bvh[k]?, smpl_tgt[k]?);
-                let db = unit(rest[kb].1 - rest[b].1, 0.01 * bvh_h)?;
-                let dt = unit(target.heads[kt] - target.heads[j], 0.01 * tgt_h)?;
-                Some((dt, db))
-            });
-            let seg = seg.or_else(|| {
-                let dt = unit(target.tails[j] - target.heads[j], 0.01 * tgt_h)?;
-                Some((dt, bvh_fallback_dir(bvh, &rest, b, 0.01 * bvh_h)?))
-            });
-            seg.map_or_else(Matrix3::identity, |(dt, db)| rotation_between(&dt, &db))
-        })
-        .collect();
+    // Rest-pose compensation per target joint. A driven joint without a usable
+    // segment (head, hands, toes: no mapped joint below) takes the compensation of
+    // its nearest driven ancestor: such end bones sit like the bone they hang from.
+    let mut comp: Vec<Matrix3<f64>> = Vec::with_capacity(nt);
+    for j in 0..nt {
+        let inherited = target.parents[j].map_or_else(Matrix3::identity, |p| comp[p]);
+        let c = match (tgt_smpl[j], mapping[j]) {
+            (Some(s), Some(b)) => SEGMENT_ENDS[s]
+                .iter()
+                .find_map(|&k| {
+                    let (kb, kt) = (smpl_bvh[k]?, smpl_tgt[k]?);
+                    let db = unit(rest[kb].1 - rest[b].1, 0.01 * bvh_h)?;
+                    let dt = unit(target.heads[kt] - target.heads[j], 0.01 * tgt_h)?;
+                    Some(rotation_between(&dt, &db))
+                })
+                .unwrap_or(inherited),
+            _ => inherited,
+        };
+        comp.push(c);
+    }
 
     let nf = bvh.num_frames();
     let stride = nf.div_ceil(500).max(1);

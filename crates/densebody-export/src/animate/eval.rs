@@ -27,8 +27,14 @@ fn node_local(n: &json::Node) -> Matrix4<f64> {
     let t = n.translation.unwrap_or([0.0; 3]);
     let r = n.rotation.as_ref().map_or([0.0, 0.0, 0.0, 1.0], |q| q.0);
     let s = n.scale.unwrap_or([1.0; 3]);
-    let q = UnitQuaternion::from_quaternion(Quaternion::new(r[3] as f64, r[0] as f64, r[1] as f64, r[2] as f64));
-    let mut m = q.to_homogeneous() * Matrix4::new_nonuniform_scaling(&Vector3::new(s[0] as f64, s[1] as f64, s[2] as f64));
+    let q = UnitQuaternion::from_quaternion(Quaternion::new(
+        r[3] as f64,
+        r[0] as f64,
+        r[1] as f64,
+        r[2] as f64,
+    ));
+    let mut m = q.to_homogeneous()
+        * Matrix4::new_nonuniform_scaling(&Vector3::new(s[0] as f64, s[1] as f64, s[2] as f64));
     m[(0, 3)] = t[0] as f64;
     m[(1, 3)] = t[1] as f64;
     m[(2, 3)] = t[2] as f64;
@@ -47,7 +53,12 @@ fn parent_nodes(doc: &json::Root) -> Vec<Option<usize>> {
     parent
 }
 
-fn world_of(doc: &json::Root, parent: &[Option<usize>], node: usize, local: &dyn Fn(usize) -> Matrix4<f64>) -> Matrix4<f64> {
+fn world_of(
+    doc: &json::Root,
+    parent: &[Option<usize>],
+    node: usize,
+    local: &dyn Fn(usize) -> Matrix4<f64>,
+) -> Matrix4<f64> {
     let mut m = local(node);
     let mut cur = parent[node];
     let mut guard = 0;
@@ -67,8 +78,13 @@ impl GltfSkeleton {
     pub fn from_glb(glb: &Glb, origin: &str) -> Result<GltfSkeleton> {
         let doc = &glb.doc;
         let bad = |p: String| ExportError::invalid(origin, p);
-        let skin = doc.skins.first().ok_or_else(|| bad("has no skin (not a rigged avatar)".into()))?;
-        let ibm_i = skin.inverse_bind_matrices.ok_or_else(|| bad("skin has no inverse bind matrices".into()))?;
+        let skin = doc
+            .skins
+            .first()
+            .ok_or_else(|| bad("has no skin (not a rigged avatar)".into()))?;
+        let ibm_i = skin
+            .inverse_bind_matrices
+            .ok_or_else(|| bad("skin has no inverse bind matrices".into()))?;
         let ibm = glb.read_f32(ibm_i.value(), origin)?;
         let joints: Vec<usize> = skin.joints.iter().map(|j| j.value()).collect();
         if ibm.len() != joints.len() * 16 || joints.iter().any(|&j| j >= doc.nodes.len()) {
@@ -76,10 +92,18 @@ impl GltfSkeleton {
         }
         let node_parent = parent_nodes(doc);
         let joint_of = |node: usize| joints.iter().position(|&j| j == node);
-        let skin_parent: Vec<Option<usize>> = joints.iter().map(|&n| node_parent[n].and_then(joint_of)).collect();
-        let roots: Vec<usize> = (0..joints.len()).filter(|&j| skin_parent[j].is_none()).collect();
+        let skin_parent: Vec<Option<usize>> = joints
+            .iter()
+            .map(|&n| node_parent[n].and_then(joint_of))
+            .collect();
+        let roots: Vec<usize> = (0..joints.len())
+            .filter(|&j| skin_parent[j].is_none())
+            .collect();
         if roots.len() != 1 {
-            return Err(bad(format!("skin has {} root joints, expected one", roots.len())));
+            return Err(bad(format!(
+                "skin has {} root joints, expected one",
+                roots.len()
+            )));
         }
         // Breadth-first from the root: parents precede children.
         let mut order = vec![roots[0]];
@@ -101,8 +125,15 @@ impl GltfSkeleton {
         };
         let mut bind = Vec::with_capacity(order.len());
         for &j in &order {
-            let m = Matrix4::from_column_slice(&ibm[j * 16..(j + 1) * 16].iter().map(|&x| x as f64).collect::<Vec<_>>());
-            let w = m.try_inverse().ok_or_else(|| bad(format!("inverse bind matrix of joint {j} is singular")))?;
+            let m = Matrix4::from_column_slice(
+                &ibm[j * 16..(j + 1) * 16]
+                    .iter()
+                    .map(|&x| x as f64)
+                    .collect::<Vec<_>>(),
+            );
+            let w = m
+                .try_inverse()
+                .ok_or_else(|| bad(format!("inverse bind matrix of joint {j} is singular")))?;
             let r = nalgebra::Rotation3::from_matrix(&w.fixed_view::<3, 3>(0, 0).into_owned());
             bind.push((*r.matrix(), w.fixed_view::<3, 1>(0, 3).into_owned()));
         }
@@ -115,9 +146,17 @@ impl GltfSkeleton {
             nodes: order.iter().map(|&j| joints[j]).collect(),
             names: order
                 .iter()
-                .map(|&j| doc.nodes[joints[j]].name.clone().unwrap_or_else(|| format!("joint_{j}")))
+                .map(|&j| {
+                    doc.nodes[joints[j]]
+                        .name
+                        .clone()
+                        .unwrap_or_else(|| format!("joint_{j}"))
+                })
                 .collect(),
-            parents: order.iter().map(|&j| skin_parent[j].map(|p| pos_of[p])).collect(),
+            parents: order
+                .iter()
+                .map(|&j| skin_parent[j].map(|p| pos_of[p]))
+                .collect(),
             bind,
             root_parent_world,
         })
@@ -128,9 +167,14 @@ impl GltfSkeleton {
         let n = self.names.len();
         (0..n)
             .map(|j| {
-                let kids: Vec<f64> = (0..n).filter(|&k| self.parents[k] == Some(j)).map(|k| (self.bind[k].1 - self.bind[j].1).norm()).collect();
+                let kids: Vec<f64> = (0..n)
+                    .filter(|&k| self.parents[k] == Some(j))
+                    .map(|k| (self.bind[k].1 - self.bind[j].1).norm())
+                    .collect();
                 let len = if kids.is_empty() {
-                    self.parents[j].map_or(0.05, |p| 0.5 * (self.bind[j].1 - self.bind[p].1).norm()).max(0.02)
+                    self.parents[j]
+                        .map_or(0.05, |p| 0.5 * (self.bind[j].1 - self.bind[p].1).norm())
+                        .max(0.02)
                 } else {
                     kids.iter().sum::<f64>() / kids.len() as f64
                 };
@@ -152,7 +196,10 @@ fn sample(glb: &Glb, sampler: &json::animation::Sampler, t: f32, origin: &str) -
     let times = glb.read_f32(sampler.input.value(), origin)?;
     let out = glb.read_f32(sampler.output.value(), origin)?;
     let per = out.len() / times.len().max(1);
-    let k = times.partition_point(|&x| x <= t).saturating_sub(1).min(times.len().saturating_sub(1));
+    let k = times
+        .partition_point(|&x| x <= t)
+        .saturating_sub(1)
+        .min(times.len().saturating_sub(1));
     let a = &out[k * per..(k + 1) * per];
     if k + 1 >= times.len() || t <= times[k] {
         return Ok(a.to_vec());
@@ -168,22 +215,38 @@ fn sample(glb: &Glb, sampler: &json::animation::Sampler, t: f32, origin: &str) -
 }
 
 /// World transform of every node at time `t` of animation `anim` (None: static TRS).
-pub fn node_world_at(glb: &Glb, anim: Option<usize>, t: f32, origin: &str) -> Result<Vec<Matrix4<f64>>> {
+pub fn node_world_at(
+    glb: &Glb,
+    anim: Option<usize>,
+    t: f32,
+    origin: &str,
+) -> Result<Vec<Matrix4<f64>>> {
     let doc = &glb.doc;
     let mut nodes = doc.nodes.clone();
     if let Some(a) = anim {
-        let an = doc.animations.get(a).ok_or_else(|| ExportError::invalid(origin, format!("no animation {a}")))?;
+        let an = doc
+            .animations
+            .get(a)
+            .ok_or_else(|| ExportError::invalid(origin, format!("no animation {a}")))?;
         for ch in &an.channels {
             let v = sample(glb, &an.samplers[ch.sampler.value()], t, origin)?;
             let n = &mut nodes[ch.target.node.value()];
             match ch.target.path {
-                json::validation::Checked::Valid(json::animation::Property::Rotation) => n.rotation = Some(json::scene::UnitQuaternion([v[0], v[1], v[2], v[3]])),
-                json::validation::Checked::Valid(json::animation::Property::Translation) => n.translation = Some([v[0], v[1], v[2]]),
-                json::validation::Checked::Valid(json::animation::Property::Scale) => n.scale = Some([v[0], v[1], v[2]]),
+                json::validation::Checked::Valid(json::animation::Property::Rotation) => {
+                    n.rotation = Some(json::scene::UnitQuaternion([v[0], v[1], v[2], v[3]]))
+                }
+                json::validation::Checked::Valid(json::animation::Property::Translation) => {
+                    n.translation = Some([v[0], v[1], v[2]])
+                }
+                json::validation::Checked::Valid(json::animation::Property::Scale) => {
+                    n.scale = Some([v[0], v[1], v[2]])
+                }
                 _ => {}
             }
         }
     }
     let parent = parent_nodes(doc);
-    Ok((0..nodes.len()).map(|i| world_of(doc, &parent, i, &|n| node_local(&nodes[n]))).collect())
+    Ok((0..nodes.len())
+        .map(|i| world_of(doc, &parent, i, &|n| node_local(&nodes[n])))
+        .collect())
 }

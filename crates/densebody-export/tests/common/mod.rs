@@ -7,7 +7,10 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 pub fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .canonicalize()
+        .unwrap()
 }
 
 fn ci() -> bool {
@@ -20,7 +23,10 @@ pub fn tool(what: &str, path: PathBuf) -> Option<PathBuf> {
     if path.exists() {
         return Some(path);
     }
-    let msg = format!("{what} not found at {} (run tools/setup-validators.sh)", path.display());
+    let msg = format!(
+        "{what} not found at {} (run tools/setup-validators.sh)",
+        path.display()
+    );
     if ci() {
         panic!("{msg}");
     }
@@ -34,7 +40,10 @@ pub fn gltf_validator() -> Option<PathBuf> {
     let script = std::env::var_os("DENSEBODY_NODE_VALIDATOR")
         .map(PathBuf::from)
         .unwrap_or_else(|| root.join("tools/validators/validate_gltf.mjs"));
-    tool("glTF-Validator", root.join("tools/validators/node_modules/gltf-validator/package.json"))?;
+    tool(
+        "glTF-Validator",
+        root.join("tools/validators/node_modules/gltf-validator/package.json"),
+    )?;
     tool("validate_gltf.mjs", script)
 }
 
@@ -54,10 +63,19 @@ pub fn bpy_python() -> Option<PathBuf> {
 
 /// Runs the glTF-Validator on `file`; panics with the report unless 0 errors, 0 warnings.
 pub fn validate_gltf(script: &Path, file: &Path) -> serde_json::Value {
-    let out = Command::new("node").arg(script).arg(file).output().expect("cannot run node");
+    let out = Command::new("node")
+        .arg(script)
+        .arg(file)
+        .output()
+        .expect("cannot run node");
     let text = String::from_utf8_lossy(&out.stdout);
     let report: serde_json::Value = serde_json::from_str(&text).unwrap_or_else(|_| {
-        panic!("{}: validator printed no report: {} {}", file.display(), text, String::from_utf8_lossy(&out.stderr))
+        panic!(
+            "{}: validator printed no report: {} {}",
+            file.display(),
+            text,
+            String::from_utf8_lossy(&out.stderr)
+        )
     });
     let issues = &report["issues"];
     assert!(
@@ -79,7 +97,11 @@ pub fn test_pose(m: &BodyModel, rig: usize) -> Pose {
     let mut p = Pose::rest(n);
     for (j, r) in p.rotations.iter_mut().enumerate().skip(1) {
         let t = j as f32;
-        *r = [0.25 * (t * 1.3).sin(), 0.2 * (t * 0.7).cos(), 0.2 * (t * 2.1).sin()];
+        *r = [
+            0.25 * (t * 1.3).sin(),
+            0.2 * (t * 0.7).cos(),
+            0.2 * (t * 2.1).sin(),
+        ];
     }
     p.rotations[0] = [0.1, 0.6, -0.05];
     p.translation = [0.2, 0.05, -0.3];
@@ -87,7 +109,12 @@ pub fn test_pose(m: &BodyModel, rig: usize) -> Pose {
 }
 
 /// Expectation file for tools/validators/blender_check.py.
-pub fn blender_expect(p: &densebody_export::Prepared, posed: Option<Vec<[f32; 3]>>, frame: Option<i32>, shape_keys: bool) -> serde_json::Value {
+pub fn blender_expect(
+    p: &densebody_export::Prepared,
+    posed: Option<Vec<[f32; 3]>>,
+    frame: Option<i32>,
+    shape_keys: bool,
+) -> serde_json::Value {
     let bones: Vec<serde_json::Value> = (0..p.names.len())
         .map(|c| {
             let w = &p.bind_world[c];
@@ -113,27 +140,65 @@ pub fn blender_check(python: &Path, file: &Path, expect: &serde_json::Value) -> 
     let exp_path = file.with_extension("expect.json");
     std::fs::write(&exp_path, serde_json::to_vec(expect).unwrap()).unwrap();
     let script = workspace_root().join("tools/validators/blender_check.py");
-    let out = Command::new(python).arg(&script).arg(file).arg(&exp_path).output().expect("cannot run bpy python");
+    let out = Command::new(python)
+        .arg(&script)
+        .arg(file)
+        .arg(&exp_path)
+        .output()
+        .expect("cannot run bpy python");
     let stdout = String::from_utf8_lossy(&out.stdout);
-    let line = stdout.lines().find_map(|l| l.strip_prefix("DENSEBODY_REPORT ")).unwrap_or_else(|| {
-        panic!("{}: blender_check printed no report:\n{stdout}\n{}", file.display(), String::from_utf8_lossy(&out.stderr))
-    });
+    let line = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("DENSEBODY_REPORT "))
+        .unwrap_or_else(|| {
+            panic!(
+                "{}: blender_check printed no report:\n{stdout}\n{}",
+                file.display(),
+                String::from_utf8_lossy(&out.stderr)
+            )
+        });
     let report: serde_json::Value = serde_json::from_str(line).unwrap();
-    assert!(out.status.success() && report["ok"] == true, "{}: Blender check failed: {}", file.display(), serde_json::to_string_pretty(&report).unwrap());
+    assert!(
+        out.status.success() && report["ok"] == true,
+        "{}: Blender check failed: {}",
+        file.display(),
+        serde_json::to_string_pretty(&report).unwrap()
+    );
     report
 }
 
 /// Runs usd_check.py on `file` with the expected skinned points; panics on failure.
 pub fn usd_check(python: &Path, file: &Path, points: &[[f32; 3]], tol_m: f64) -> serde_json::Value {
     let exp_path = file.with_extension("expect.json");
-    std::fs::write(&exp_path, serde_json::to_vec(&serde_json::json!({"points": points, "tolerance_m": tol_m})).unwrap()).unwrap();
+    std::fs::write(
+        &exp_path,
+        serde_json::to_vec(&serde_json::json!({"points": points, "tolerance_m": tol_m})).unwrap(),
+    )
+    .unwrap();
     let script = workspace_root().join("tools/validators/usd_check.py");
-    let out = Command::new(python).arg(&script).arg(file).arg(&exp_path).output().expect("cannot run usd python");
+    let out = Command::new(python)
+        .arg(&script)
+        .arg(file)
+        .arg(&exp_path)
+        .output()
+        .expect("cannot run usd python");
     let stdout = String::from_utf8_lossy(&out.stdout);
-    let line = stdout.lines().find_map(|l| l.strip_prefix("DENSEBODY_REPORT ")).unwrap_or_else(|| {
-        panic!("{}: usd_check printed no report:\n{stdout}\n{}", file.display(), String::from_utf8_lossy(&out.stderr))
-    });
+    let line = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("DENSEBODY_REPORT "))
+        .unwrap_or_else(|| {
+            panic!(
+                "{}: usd_check printed no report:\n{stdout}\n{}",
+                file.display(),
+                String::from_utf8_lossy(&out.stderr)
+            )
+        });
     let report: serde_json::Value = serde_json::from_str(line).unwrap();
-    assert!(out.status.success() && report["ok"] == true, "{}: usd check failed: {}", file.display(), serde_json::to_string_pretty(&report).unwrap());
+    assert!(
+        out.status.success() && report["ok"] == true,
+        "{}: usd check failed: {}",
+        file.display(),
+        serde_json::to_string_pretty(&report).unwrap()
+    );
     report
 }
