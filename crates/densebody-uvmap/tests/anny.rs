@@ -109,37 +109,43 @@ fn masks_cover_the_finer_parts() {
     );
 }
 
+/// Minimum wall time of `n` runs, ms (the minimum is robust to a loaded machine).
+fn min_ms(n: usize, mut f: impl FnMut()) -> f64 {
+    (0..n)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
 #[test]
 fn tables_are_fast_enough() {
     let m = model();
     let layout = layout_for(&m, DEFAULT_LAYOUT).unwrap();
-    let t = Instant::now();
-    let raster =
-        densebody_uvmap::RasterTable::build(&layout, &m.faces, m.num_vertices(), 256, 2.0).unwrap();
-    let build = t.elapsed().as_secs_f64() * 1e3;
-    let t = Instant::now();
+    let build = min_ms(3, || {
+        std::hint::black_box(
+            densebody_uvmap::RasterTable::build(&layout, &m.faces, m.num_vertices(), 256, 2.0)
+                .unwrap(),
+        );
+    });
+    let full = min_ms(2, || {
+        std::hint::black_box(UvMapper::new(&m, &layout, 256).unwrap());
+    });
     let mapper = UvMapper::new(&m, &layout, 256).unwrap();
-    let full = t.elapsed().as_secs_f64() * 1e3;
     let verts = &sample_bodies(&m, 1, 3, 0.3).unwrap()[0];
     let mut map = vec![0.0; mapper.map_len()];
-    let t = Instant::now();
-    for _ in 0..20 {
-        mapper.render_into(verts, &mut map).unwrap();
-    }
-    let render = t.elapsed().as_secs_f64() * 1e3 / 20.0;
-    let t = Instant::now();
-    for _ in 0..20 {
+    let render = min_ms(20, || mapper.render_into(verts, &mut map).unwrap());
+    let resample = min_ms(20, || {
         std::hint::black_box(mapper.resample(&map).unwrap());
-    }
-    let resample = t.elapsed().as_secs_f64() * 1e3 / 20.0;
-    eprintln!("256^2: raster build {build:.1} ms, render {render:.3} ms, resample {resample:.3} ms, coverage {:.3}", raster.coverage());
-    eprintln!(
-        "stats {:?}; UvMapper::new (table + taps + flip) {full:.1} ms",
-        mapper.stats
-    );
-    // Budgets (issue 3) with slack for a shared, noisy 2-core machine.
-    assert!(build < 300.0 && render < 3.0 && resample < 6.0);
-    let _ = Layout::Native;
+    });
+    eprintln!("256^2: raster build {build:.1} ms, UvMapper::new (table + taps + flip) {full:.1} ms, render {render:.3} ms, resample {resample:.3} ms");
+    eprintln!("stats {:?}", mapper.stats);
+    // Budgets (issue 3: build < 100 ms, render < 1 ms, resample < 2 ms), as minima.
+    assert!(build < 100.0, "raster build {build} ms");
+    assert!(render < 1.0, "render {render} ms");
+    assert!(resample < 2.0, "resample {resample} ms");
 }
 
 #[test]
