@@ -7,7 +7,9 @@ use std::time::Instant;
 
 /// Arguments of `densebody bench`.
 #[derive(clap::Args)]
-#[command(after_help = "Examples:\n  densebody bench net\n  densebody bench net --resolution 128 --batch 16 --train --json")]
+#[command(
+    after_help = "Examples:\n  densebody bench net\n  densebody bench net --resolution 128 --batch 16 --train --json"
+)]
 pub struct Args {
     #[command(subcommand)]
     what: What,
@@ -17,7 +19,9 @@ pub struct Args {
 enum What {
     /// The DenseBody network: inference (BN folded) or a full training step
     /// (forward, MSE gradient, backward, Adam).
-    #[command(after_help = "Example:\n  densebody bench net --resolution 256 --batch 1,8 --reps 10")]
+    #[command(
+        after_help = "Example:\n  densebody bench net --resolution 256 --batch 1,8 --reps 10"
+    )]
     Net(NetArgs),
 }
 
@@ -60,7 +64,13 @@ fn input(n: usize, r: usize, seed: u64) -> Tensor {
             (s >> 40) as f32 / (1u64 << 23) as f32 - 1.0
         })
         .collect();
-    Tensor { n, h: r, w: r, c: 3, data }
+    Tensor {
+        n,
+        h: r,
+        w: r,
+        c: 3,
+        data,
+    }
 }
 
 /// Peak resident memory (VmHWM) in MiB, and a reset of it (Linux only).
@@ -78,23 +88,40 @@ fn reset_peak_rss() {
 
 fn bench_net(a: NetArgs) -> anyhow::Result<()> {
     if a.resolution == 0 || !a.resolution.is_multiple_of(32) {
-        anyhow::bail!("--resolution must be a positive multiple of 32, got {}", a.resolution);
+        anyhow::bail!(
+            "--resolution must be a positive multiple of 32, got {}",
+            a.resolution
+        );
     }
     if a.batch.is_empty() || a.batch.contains(&0) || a.reps == 0 {
         anyhow::bail!("--batch needs positive sizes and --reps must be at least 1");
     }
     let r = a.resolution;
-    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let threads = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
     let pb = ProgressBar::with_draw_target(
         Some(((a.warmup + a.reps) * a.batch.len()) as u64),
         ProgressDrawTarget::stderr(),
     );
-    pb.set_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len}").context("progress style")?);
+    pb.set_style(
+        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len}").context("progress style")?,
+    );
     for &n in &a.batch {
         reset_peak_rss();
-        let mut net = DenseBodyNet::new(NetConfig { resolution: r, ..Default::default() }, 0)?;
+        let mut net = DenseBodyNet::new(
+            NetConfig {
+                resolution: r,
+                ..Default::default()
+            },
+            0,
+        )?;
         let x = input(n, r, 1);
-        let macs_per_image = if a.train { net.train_macs(r, r) } else { net.forward_macs(r, r) };
+        let macs_per_image = if a.train {
+            net.train_macs(r, r)
+        } else {
+            net.forward_macs(r, r)
+        };
         let mode = if a.train { "train" } else { "infer" };
         pb.set_message(format!("{mode} batch {n}"));
         let mut times = Vec::with_capacity(a.reps);

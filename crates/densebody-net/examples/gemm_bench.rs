@@ -7,12 +7,32 @@ fn run(m: usize, n: usize, k: usize, par: bool) -> f64 {
     let a: Vec<f32> = (0..m * k).map(|i| (i % 7) as f32 * 0.1).collect();
     let b: Vec<f32> = (0..k * n).map(|i| (i % 5) as f32 * 0.1).collect();
     let mut c = vec![0f32; m * n];
-    gemm(m, n, k, Mat::rows(&a, k), Mat::rows(&b, n), &mut c, n, false, par);
+    gemm(
+        m,
+        n,
+        k,
+        Mat::rows(&a, k),
+        Mat::rows(&b, n),
+        &mut c,
+        n,
+        false,
+        par,
+    );
     let reps = (2e10 / (2.0 * (m * n * k) as f64)).clamp(3.0, 200.0) as usize;
     let mut best = f64::MAX;
     for _ in 0..reps {
         let t = Instant::now();
-        gemm(m, n, k, Mat::rows(&a, k), Mat::rows(&b, n), &mut c, n, false, par);
+        gemm(
+            m,
+            n,
+            k,
+            Mat::rows(&a, k),
+            Mat::rows(&b, n),
+            &mut c,
+            n,
+            false,
+            par,
+        );
         best = best.min(t.elapsed().as_secs_f64());
     }
     2.0 * (m * n * k) as f64 / best / 1e9
@@ -32,6 +52,9 @@ fn main() {
         (256, 128, 1152, false),
         (1024, 16, 288, false),
     ] {
-        println!("m {m:6} n {n:4} k {k:5} par {par}: {:6.1} GFLOP/s", run(m, n, k, par));
+        println!(
+            "m {m:6} n {n:4} k {k:5} par {par}: {:6.1} GFLOP/s",
+            run(m, n, k, par)
+        );
     }
 }

@@ -25,7 +25,11 @@ struct FConv {
 impl FConv {
     fn new(c: &Conv2d, bn: Option<&BatchNorm2d>, relu: bool) -> Self {
         let mut w = c.weight.data.clone();
-        let mut b = c.bias.as_ref().map(|b| b.data.clone()).unwrap_or_else(|| vec![0.0; c.cout]);
+        let mut b = c
+            .bias
+            .as_ref()
+            .map(|b| b.data.clone())
+            .unwrap_or_else(|| vec![0.0; c.cout]);
         if let Some(bn) = bn {
             let (scale, shift) = bn.fold();
             for row in w.chunks_exact_mut(c.cout) {
@@ -35,15 +39,50 @@ impl FConv {
                 b[o] = b[o] * scale[o] + shift[o];
             }
         }
-        FConv { cin: c.cin, cout: c.cout, k: c.k, stride: c.stride, pad: c.pad, up: c.up, w, b, relu }
+        FConv {
+            cin: c.cin,
+            cout: c.cout,
+            k: c.k,
+            stride: c.stride,
+            pad: c.pad,
+            up: c.up,
+            w,
+            b,
+            relu,
+        }
     }
 
-    fn run(&self, x: &Tensor, out: &mut Tensor, residual: Option<&Tensor>, ws: &mut Workspace) -> Result<(), NetError> {
-        let g = ConvGeom::new(x.n, x.h, x.w, self.cin, self.cout, self.k, self.stride, self.pad, self.up)
-            .filter(|_| x.c == self.cin)
-            .ok_or_else(|| NetError::Shape(format!("inference conv cannot take a {}x{}x{} input", x.h, x.w, x.c)))?;
+    fn run(
+        &self,
+        x: &Tensor,
+        out: &mut Tensor,
+        residual: Option<&Tensor>,
+        ws: &mut Workspace,
+    ) -> Result<(), NetError> {
+        let g = ConvGeom::new(
+            x.n,
+            x.h,
+            x.w,
+            self.cin,
+            self.cout,
+            self.k,
+            self.stride,
+            self.pad,
+            self.up,
+        )
+        .filter(|_| x.c == self.cin)
+        .ok_or_else(|| {
+            NetError::Shape(format!(
+                "inference conv cannot take a {}x{}x{} input",
+                x.h, x.w, x.c
+            ))
+        })?;
         out.resize(g.n, g.ho, g.wo, g.cout);
-        let ep = Epilogue { bias: Some(&self.b), residual: residual.map(|r| r.data.as_slice()), relu: self.relu };
+        let ep = Epilogue {
+            bias: Some(&self.b),
+            residual: residual.map(|r| r.data.as_slice()),
+            relu: self.relu,
+        };
         conv::conv_forward(&g, &x.data, &self.w, &ep, &mut out.data, ws);
         Ok(())
     }
@@ -87,7 +126,11 @@ impl InferNet {
                     down: b.down.as_ref().map(|(c, n)| FConv::new(c, Some(n), false)),
                 })
                 .collect(),
-            decoder: net.decoder.iter().map(|d| FConv::new(&d.conv, Some(&d.bn), true)).collect(),
+            decoder: net
+                .decoder
+                .iter()
+                .map(|d| FConv::new(&d.conv, Some(&d.bn), true))
+                .collect(),
             bilinear: net.cfg.upsample == UpsampleMode::Bilinear,
             head: FConv::new(&net.head, None, false),
             bufs: Mutex::new(Bufs {
@@ -107,7 +150,11 @@ impl InferNet {
         self.stem.run(x, a, None, ws)?;
         let (ho, wo) = match (pool::pool_out(a.h, 3, 2, 1), pool::pool_out(a.w, 3, 2, 1)) {
             (Some(h), Some(w)) => (h, w),
-            _ => return Err(NetError::Shape("input too small for the stem pooling".into())),
+            _ => {
+                return Err(NetError::Shape(
+                    "input too small for the stem pooling".into(),
+                ))
+            }
         };
         b.resize(a.n, ho, wo, a.c);
         pool::maxpool_forward(&a.data, a.n, a.h, a.w, a.c, 3, 2, 1, &mut b.data, None);
@@ -126,7 +173,16 @@ impl InferNet {
         for dc in &self.decoder {
             if self.bilinear {
                 c.resize(b.n, b.h * 2, b.w * 2, b.c);
-                upsample::bilinear_forward(&b.data, b.n, b.h, b.w, b.c, b.h * 2, b.w * 2, &mut c.data);
+                upsample::bilinear_forward(
+                    &b.data,
+                    b.n,
+                    b.h,
+                    b.w,
+                    b.c,
+                    b.h * 2,
+                    b.w * 2,
+                    &mut c.data,
+                );
                 dc.run(c, a, None, ws)?;
             } else {
                 dc.run(b, a, None, ws)?;

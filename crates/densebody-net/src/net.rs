@@ -4,7 +4,9 @@
 
 use crate::infer::InferNet;
 use crate::kernels::conv::Workspace;
-use crate::layers::{BasicBlock, BatchNorm2d, Conv2d, MaxPool2d, NamedParam, Upsample, UpsampleMode};
+use crate::layers::{
+    BasicBlock, BatchNorm2d, Conv2d, MaxPool2d, NamedParam, Upsample, UpsampleMode,
+};
 use crate::tensor::Tensor;
 use crate::NetError;
 use rand::SeedableRng;
@@ -22,7 +24,10 @@ pub struct NetConfig {
 
 impl Default for NetConfig {
     fn default() -> Self {
-        NetConfig { resolution: 256, upsample: UpsampleMode::Nearest }
+        NetConfig {
+            resolution: 256,
+            upsample: UpsampleMode::Nearest,
+        }
     }
 }
 
@@ -70,7 +75,10 @@ impl DenseBodyNet {
     /// A freshly initialised network (deterministic for a given seed).
     pub fn new(cfg: NetConfig, seed: u64) -> Result<Self, NetError> {
         if cfg.resolution == 0 || !cfg.resolution.is_multiple_of(32) {
-            return Err(NetError::Config(format!("resolution {} is not a positive multiple of 32", cfg.resolution)));
+            return Err(NetError::Config(format!(
+                "resolution {} is not a positive multiple of 32",
+                cfg.resolution
+            )));
         }
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let stem = Conv2d::new(3, 64, 7, 2, 3, 1, false, &mut rng);
@@ -87,7 +95,11 @@ impl DenseBodyNet {
                 UpsampleMode::Nearest => (None, 2),
                 UpsampleMode::Bilinear => (Some(Upsample::new(UpsampleMode::Bilinear, 2)), 1),
             };
-            decoder.push(DecStage { up, conv: Conv2d::new(cin, c, 3, 1, 1, fused, false, &mut rng), bn: BatchNorm2d::new(c, true) });
+            decoder.push(DecStage {
+                up,
+                conv: Conv2d::new(cin, c, 3, 1, 1, fused, false, &mut rng),
+                bn: BatchNorm2d::new(c, true),
+            });
             cin = c;
         }
         let head = Conv2d::new(cin, 3, 3, 1, 1, 1, true, &mut rng);
@@ -110,7 +122,13 @@ impl DenseBodyNet {
     }
 
     fn check_input(x: &Tensor) -> Result<(), NetError> {
-        if x.c != 3 || x.n == 0 || x.h == 0 || x.w == 0 || !x.h.is_multiple_of(32) || !x.w.is_multiple_of(32) {
+        if x.c != 3
+            || x.n == 0
+            || x.h == 0
+            || x.w == 0
+            || !x.h.is_multiple_of(32)
+            || !x.w.is_multiple_of(32)
+        {
             return Err(NetError::Shape(format!(
                 "network input must be N x H x W x 3 with H, W multiples of 32, got {}x{}x{}x{}",
                 x.n, x.h, x.w, x.c
@@ -138,7 +156,10 @@ impl DenseBodyNet {
         }
         for i in 0..self.decoder.len() {
             let (prev, rest) = self.decoder.split_at_mut(i);
-            let x = prev.last().map(|d| &d.bn.out).unwrap_or(&self.blocks[self.blocks.len() - 1].out);
+            let x = prev
+                .last()
+                .map(|d| &d.bn.out)
+                .unwrap_or(&self.blocks[self.blocks.len() - 1].out);
             let st = &mut rest[0];
             match st.up.as_mut() {
                 Some(up) => {
@@ -159,7 +180,9 @@ impl DenseBodyNet {
     /// `zero_grad` between steps). No gradient is computed for the input image.
     pub fn backward(&mut self, grad_out: &Tensor) -> Result<(), NetError> {
         if !self.trained_forward {
-            return Err(NetError::State("backward called without a preceding forward_train".into()));
+            return Err(NetError::State(
+                "backward called without a preceding forward_train".into(),
+            ));
         }
         if grad_out.shape() != self.head.out.shape() {
             return Err(NetError::Shape(format!(
@@ -172,10 +195,14 @@ impl DenseBodyNet {
         let ws = &mut self.ws;
         let (g1, g2, g3) = (&mut self.g1, &mut self.g2, &mut self.g3);
         let nd = self.decoder.len();
-        self.head.backward(&self.decoder[nd - 1].bn.out, grad_out, Some(g1), ws)?;
+        self.head
+            .backward(&self.decoder[nd - 1].bn.out, grad_out, Some(g1), ws)?;
         for i in (0..nd).rev() {
             let (prev, rest) = self.decoder.split_at_mut(i);
-            let x = prev.last().map(|d| &d.bn.out).unwrap_or(&self.blocks[self.blocks.len() - 1].out);
+            let x = prev
+                .last()
+                .map(|d| &d.bn.out)
+                .unwrap_or(&self.blocks[self.blocks.len() - 1].out);
             let st = &mut rest[0];
             st.bn.backward(&st.conv.out, g1, g2)?;
             match st.up.as_mut() {
@@ -219,7 +246,10 @@ impl DenseBodyNet {
             v.push((format!("decoder.{}", 4 * s + 1), Module::Conv(&d.conv)));
             v.push((format!("decoder.{}", 4 * s + 2), Module::Bn(&d.bn)));
         }
-        v.push((format!("decoder.{}", 4 * self.decoder.len()), Module::Conv(&self.head)));
+        v.push((
+            format!("decoder.{}", 4 * self.decoder.len()),
+            Module::Conv(&self.head),
+        ));
         v
     }
 
@@ -272,7 +302,10 @@ impl DenseBodyNet {
 
     /// Number of trainable values.
     pub fn num_params(&mut self) -> usize {
-        self.params_and_grads().iter().map(|(_, p)| p.data.len()).sum()
+        self.params_and_grads()
+            .iter()
+            .map(|(_, p)| p.data.len())
+            .sum()
     }
 
     /// Forward multiply-adds for one H x W image.
@@ -292,7 +325,9 @@ impl DenseBodyNet {
         let mut out = Vec::new();
         let mut shape = (h, w);
         let mut step = |c: &Conv2d, s: (usize, usize)| -> (usize, usize) {
-            match crate::kernels::conv::ConvGeom::new(1, s.0, s.1, c.cin, c.cout, c.k, c.stride, c.pad, c.up) {
+            match crate::kernels::conv::ConvGeom::new(
+                1, s.0, s.1, c.cin, c.cout, c.k, c.stride, c.pad, c.up,
+            ) {
                 Some(g) => {
                     out.push(g.macs());
                     (g.ho, g.wo)
@@ -310,7 +345,11 @@ impl DenseBodyNet {
             shape = step(&b.conv2, s1);
         }
         for d in &self.decoder {
-            let s = if d.up.is_some() { (shape.0 * 2, shape.1 * 2) } else { shape };
+            let s = if d.up.is_some() {
+                (shape.0 * 2, shape.1 * 2)
+            } else {
+                shape
+            };
             shape = step(&d.conv, s);
         }
         step(&self.head, shape);

@@ -20,7 +20,16 @@ pub struct Adam {
 
 impl Adam {
     pub fn new(lr: f32) -> Self {
-        Adam { lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.0, t: 0, m: vec![], v: vec![] }
+        Adam {
+            lr,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 0.0,
+            t: 0,
+            m: vec![],
+            v: vec![],
+        }
     }
 
     /// The first and second moments, one vector per parameter in the order of the
@@ -32,7 +41,9 @@ impl Adam {
     /// Restores moments saved by [`Self::moments`] (with `t`, this resumes exactly).
     pub fn set_moments(&mut self, m: Vec<Vec<f32>>, v: Vec<Vec<f32>>) -> Result<(), NetError> {
         if m.len() != v.len() || m.iter().zip(&v).any(|(a, b)| a.len() != b.len()) {
-            return Err(NetError::State("Adam moments m and v differ in shape".into()));
+            return Err(NetError::State(
+                "Adam moments m and v differ in shape".into(),
+            ));
         }
         self.m = m;
         self.v = v;
@@ -42,11 +53,22 @@ impl Adam {
     /// One update of every parameter from its accumulated gradient.
     pub fn step(&mut self, params: &mut [NamedParam<'_>]) -> Result<(), NetError> {
         if self.m.is_empty() {
-            self.m = params.iter().map(|(_, p)| vec![0.0; p.data.len()]).collect();
+            self.m = params
+                .iter()
+                .map(|(_, p)| vec![0.0; p.data.len()])
+                .collect();
             self.v = self.m.clone();
         }
-        if self.m.len() != params.len() || self.m.iter().zip(params.iter()).any(|(m, (_, p))| m.len() != p.data.len()) {
-            return Err(NetError::State("Adam was created for a different parameter list".into()));
+        if self.m.len() != params.len()
+            || self
+                .m
+                .iter()
+                .zip(params.iter())
+                .any(|(m, (_, p))| m.len() != p.data.len())
+        {
+            return Err(NetError::State(
+                "Adam was created for a different parameter list".into(),
+            ));
         }
         self.t += 1;
         let (b1, b2, eps, wd) = (self.beta1, self.beta2, self.eps, self.weight_decay);

@@ -28,7 +28,13 @@ impl Tensor {
     }
 
     /// Wraps `data` (NHWC order); fails when its length does not match the shape.
-    pub fn from_vec(n: usize, h: usize, w: usize, c: usize, data: Vec<f32>) -> Result<Self, NetError> {
+    pub fn from_vec(
+        n: usize,
+        h: usize,
+        w: usize,
+        c: usize,
+        data: Vec<f32>,
+    ) -> Result<Self, NetError> {
         if data.len() != n * h * w * c {
             return Err(NetError::Shape(format!(
                 "tensor data has {} values, shape {n}x{h}x{w}x{c} needs {}",
@@ -40,7 +46,13 @@ impl Tensor {
     }
 
     /// Builds an NHWC tensor from NCHW data (the PyTorch / candle layout).
-    pub fn from_nchw(n: usize, c: usize, h: usize, w: usize, src: &[f32]) -> Result<Self, NetError> {
+    pub fn from_nchw(
+        n: usize,
+        c: usize,
+        h: usize,
+        w: usize,
+        src: &[f32],
+    ) -> Result<Self, NetError> {
         if src.len() != n * c * h * w {
             return Err(NetError::Shape(format!(
                 "NCHW data has {} values, shape {n}x{c}x{h}x{w} needs {}",
@@ -53,7 +65,8 @@ impl Tensor {
             for ch in 0..c {
                 for y in 0..h {
                     for x in 0..w {
-                        t.data[((b * h + y) * w + x) * c + ch] = src[((b * c + ch) * h + y) * w + x];
+                        t.data[((b * h + y) * w + x) * c + ch] =
+                            src[((b * c + ch) * h + y) * w + x];
                     }
                 }
             }
@@ -69,7 +82,8 @@ impl Tensor {
             for y in 0..h {
                 for x in 0..w {
                     for ch in 0..c {
-                        out[((b * c + ch) * h + y) * w + x] = self.data[((b * h + y) * w + x) * c + ch];
+                        out[((b * c + ch) * h + y) * w + x] =
+                            self.data[((b * h + y) * w + x) * c + ch];
                     }
                 }
             }

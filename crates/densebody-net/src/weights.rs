@@ -28,19 +28,37 @@ impl DenseBodyNet {
         for (name, m) in self.modules() {
             match m {
                 Module::Conv(c) => {
-                    out.push((format!("{name}.weight"), StateValue::F32 { shape: c.torch_shape(), data: c.weight_oihw() }));
+                    out.push((
+                        format!("{name}.weight"),
+                        StateValue::F32 {
+                            shape: c.torch_shape(),
+                            data: c.weight_oihw(),
+                        },
+                    ));
                     if let Some(b) = &c.bias {
-                        out.push((format!("{name}.bias"), StateValue::F32 { shape: vec![c.cout], data: b.data.clone() }));
+                        out.push((
+                            format!("{name}.bias"),
+                            StateValue::F32 {
+                                shape: vec![c.cout],
+                                data: b.data.clone(),
+                            },
+                        ));
                     }
                 }
                 Module::Bn(b) => {
                     let c = b.channels();
-                    let f = |d: &Vec<f32>| StateValue::F32 { shape: vec![c], data: d.clone() };
+                    let f = |d: &Vec<f32>| StateValue::F32 {
+                        shape: vec![c],
+                        data: d.clone(),
+                    };
                     out.push((format!("{name}.weight"), f(&b.gamma.data)));
                     out.push((format!("{name}.bias"), f(&b.beta.data)));
                     out.push((format!("{name}.running_mean"), f(&b.running_mean)));
                     out.push((format!("{name}.running_var"), f(&b.running_var)));
-                    out.push((format!("{name}.num_batches_tracked"), StateValue::I64(b.num_batches_tracked)));
+                    out.push((
+                        format!("{name}.num_batches_tracked"),
+                        StateValue::I64(b.num_batches_tracked),
+                    ));
                 }
             }
         }
@@ -52,8 +70,12 @@ impl DenseBodyNet {
         let mut take = |name: String, shape: &[usize]| -> Result<Vec<f32>, NetError> {
             match sd.remove(&name) {
                 Some(StateValue::F32 { shape: s, data }) if s == shape => Ok(data),
-                Some(StateValue::F32 { shape: s, .. }) => Err(NetError::Weights(format!("{name} has shape {s:?}, expected {shape:?}"))),
-                Some(StateValue::I64(_)) => Err(NetError::Weights(format!("{name} is an integer, expected f32"))),
+                Some(StateValue::F32 { shape: s, .. }) => Err(NetError::Weights(format!(
+                    "{name} has shape {s:?}, expected {shape:?}"
+                ))),
+                Some(StateValue::I64(_)) => Err(NetError::Weights(format!(
+                    "{name} is an integer, expected f32"
+                ))),
                 None => Err(NetError::Weights(format!("{name} is missing"))),
             }
         };
@@ -78,7 +100,8 @@ impl DenseBodyNet {
         // num_batches_tracked is optional (it only matters for momentum=None in torch).
         for (name, m) in self.modules_mut() {
             if let Module::Bn(b) = m {
-                if let Some(StateValue::I64(v)) = sd.remove(&format!("{name}.num_batches_tracked")) {
+                if let Some(StateValue::I64(v)) = sd.remove(&format!("{name}.num_batches_tracked"))
+                {
                     b.num_batches_tracked = v;
                 }
             }
@@ -107,24 +130,33 @@ impl DenseBodyNet {
         let meta = HashMap::from([
             ("architecture".to_string(), ARCHITECTURE.to_string()),
             ("resolution".to_string(), self.cfg.resolution.to_string()),
-            ("upsample".to_string(), match self.cfg.upsample {
-                UpsampleMode::Nearest => "nearest".to_string(),
-                UpsampleMode::Bilinear => "bilinear".to_string(),
-            }),
+            (
+                "upsample".to_string(),
+                match self.cfg.upsample {
+                    UpsampleMode::Nearest => "nearest".to_string(),
+                    UpsampleMode::Bilinear => "bilinear".to_string(),
+                },
+            ),
             ("layout".to_string(), "pytorch-state-dict".to_string()),
         ]);
-        safetensors::serialize(views, Some(meta)).map_err(|e| NetError::Weights(format!("cannot serialise: {e}")))
+        safetensors::serialize(views, Some(meta))
+            .map_err(|e| NetError::Weights(format!("cannot serialise: {e}")))
     }
 
     /// Parses safetensors bytes (config from the metadata). `what` names the source
     /// in errors.
     pub fn from_safetensors(bytes: &[u8], what: &str) -> Result<Self, NetError> {
         let bad = |m: String| NetError::Weights(format!("{what}: {m}"));
-        let (_, meta) = SafeTensors::read_metadata(bytes).map_err(|e| bad(format!("not a safetensors file ({e})")))?;
+        let (_, meta) = SafeTensors::read_metadata(bytes)
+            .map_err(|e| bad(format!("not a safetensors file ({e})")))?;
         let md = meta.metadata().clone().unwrap_or_default();
         match md.get("architecture") {
             Some(a) if a == ARCHITECTURE => {}
-            Some(a) => return Err(bad(format!("architecture is {a:?}, expected {ARCHITECTURE:?}"))),
+            Some(a) => {
+                return Err(bad(format!(
+                    "architecture is {a:?}, expected {ARCHITECTURE:?}"
+                )))
+            }
             None => return Err(bad("no architecture in the metadata".into())),
         }
         let resolution = md
@@ -136,23 +168,41 @@ impl DenseBodyNet {
             Some("bilinear") => UpsampleMode::Bilinear,
             Some(o) => return Err(bad(format!("unknown upsample mode {o:?}"))),
         };
-        let mut net = DenseBodyNet::new(NetConfig { resolution, upsample }, 0).map_err(|e| bad(e.to_string()))?;
-        let st = SafeTensors::deserialize(bytes).map_err(|e| bad(format!("not a safetensors file ({e})")))?;
+        let mut net = DenseBodyNet::new(
+            NetConfig {
+                resolution,
+                upsample,
+            },
+            0,
+        )
+        .map_err(|e| bad(e.to_string()))?;
+        let st = SafeTensors::deserialize(bytes)
+            .map_err(|e| bad(format!("not a safetensors file ({e})")))?;
         let mut sd = HashMap::new();
         for (name, v) in st.tensors() {
             let val = match v.dtype() {
                 Dtype::F32 => StateValue::F32 {
                     shape: v.shape().to_vec(),
-                    data: v.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect(),
+                    data: v
+                        .data()
+                        .chunks_exact(4)
+                        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                        .collect(),
                 },
                 // Shipped weights may be stored as f16 (half the size); widened here.
                 Dtype::F16 => StateValue::F32 {
                     shape: v.shape().to_vec(),
-                    data: v.data().chunks_exact(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect(),
+                    data: v
+                        .data()
+                        .chunks_exact(2)
+                        .map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32())
+                        .collect(),
                 },
                 Dtype::I64 if v.data().len() == 8 => {
                     let d = v.data();
-                    StateValue::I64(i64::from_le_bytes([d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]]))
+                    StateValue::I64(i64::from_le_bytes([
+                        d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7],
+                    ]))
                 }
                 d => return Err(bad(format!("{name} has unsupported dtype {d:?}"))),
             };
@@ -174,7 +224,8 @@ impl DenseBodyNet {
     /// Reads a checkpoint written by [`Self::save`] (or exported from PyTorch with
     /// the same metadata).
     pub fn load(path: &Path) -> Result<Self, NetError> {
-        let bytes = std::fs::read(path).map_err(|e| NetError::Io(format!("{}: {e}", path.display())))?;
+        let bytes =
+            std::fs::read(path).map_err(|e| NetError::Io(format!("{}: {e}", path.display())))?;
         Self::from_safetensors(&bytes, &path.display().to_string())
     }
 }

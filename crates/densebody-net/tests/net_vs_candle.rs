@@ -23,7 +23,11 @@ struct Ref {
 }
 
 fn mask_of(t: &Tensor) -> CT {
-    let m: Vec<f64> = t.to_nchw().iter().map(|v| if *v > 0.0 { 1.0 } else { 0.0 }).collect();
+    let m: Vec<f64> = t
+        .to_nchw()
+        .iter()
+        .map(|v| if *v > 0.0 { 1.0 } else { 0.0 })
+        .collect();
     CT::from_vec(m, (t.n, t.c, t.h, t.w), &Device::Cpu).unwrap()
 }
 
@@ -49,7 +53,10 @@ impl Ref {
         for (name, v) in net.state_dict() {
             if let StateValue::F32 { shape, data } = v {
                 // The reference runs in f64 so that only our f32 error is measured.
-                let t = CT::from_vec(data, shape, &Device::Cpu).unwrap().to_dtype(DType::F64).unwrap();
+                let t = CT::from_vec(data, shape, &Device::Cpu)
+                    .unwrap()
+                    .to_dtype(DType::F64)
+                    .unwrap();
                 if name.ends_with("running_mean") || name.ends_with("running_var") {
                     consts.insert(name, t);
                 } else {
@@ -57,7 +64,11 @@ impl Ref {
                 }
             }
         }
-        Ref { vars, consts, masks: HashMap::new() }
+        Ref {
+            vars,
+            consts,
+            masks: HashMap::new(),
+        }
     }
 
     fn relu(&self, x: &CT, name: &str) -> CT {
@@ -68,7 +79,9 @@ impl Ref {
     }
 
     fn conv(&self, x: &CT, name: &str, stride: usize, pad: usize) -> CT {
-        let y = x.conv2d(&self.vars[&format!("{name}.weight")], pad, stride, 1, 1).unwrap();
+        let y = x
+            .conv2d(&self.vars[&format!("{name}.weight")], pad, stride, 1, 1)
+            .unwrap();
         match self.vars.get(&format!("{name}.bias")) {
             Some(b) => y.broadcast_add(&b.reshape((1, (), 1, 1)).unwrap()).unwrap(),
             None => y,
@@ -78,14 +91,28 @@ impl Ref {
     fn bn(&self, x: &CT, name: &str, train: bool, relu: bool) -> CT {
         let (mean, var) = if train {
             let m = x.mean_keepdim((0, 2, 3)).unwrap();
-            let v = x.broadcast_sub(&m).unwrap().sqr().unwrap().mean_keepdim((0, 2, 3)).unwrap();
+            let v = x
+                .broadcast_sub(&m)
+                .unwrap()
+                .sqr()
+                .unwrap()
+                .mean_keepdim((0, 2, 3))
+                .unwrap();
             (m, v)
         } else {
-            let r = |s: &str| self.consts[&format!("{name}.{s}")].reshape((1, (), 1, 1)).unwrap();
+            let r = |s: &str| {
+                self.consts[&format!("{name}.{s}")]
+                    .reshape((1, (), 1, 1))
+                    .unwrap()
+            };
             (r("running_mean"), r("running_var"))
         };
-        let g = self.vars[&format!("{name}.weight")].reshape((1, (), 1, 1)).unwrap();
-        let b = self.vars[&format!("{name}.bias")].reshape((1, (), 1, 1)).unwrap();
+        let g = self.vars[&format!("{name}.weight")]
+            .reshape((1, (), 1, 1))
+            .unwrap();
+        let b = self.vars[&format!("{name}.bias")]
+            .reshape((1, (), 1, 1))
+            .unwrap();
         let y = x
             .broadcast_sub(&mean)
             .unwrap()
@@ -113,9 +140,25 @@ impl Ref {
         let (ho, wo) = (h / 2, w / 2);
         let mut out: Option<CT> = None;
         for ki in 0..3 {
-            let r = xp.narrow(2, ki, 2 * ho).unwrap().reshape((n, c, ho, 2, w + 2)).unwrap().narrow(3, 0, 1).unwrap().squeeze(3).unwrap();
+            let r = xp
+                .narrow(2, ki, 2 * ho)
+                .unwrap()
+                .reshape((n, c, ho, 2, w + 2))
+                .unwrap()
+                .narrow(3, 0, 1)
+                .unwrap()
+                .squeeze(3)
+                .unwrap();
             for kj in 0..3 {
-                let s = r.narrow(3, kj, 2 * wo).unwrap().reshape((n, c, ho, wo, 2)).unwrap().narrow(4, 0, 1).unwrap().squeeze(4).unwrap();
+                let s = r
+                    .narrow(3, kj, 2 * wo)
+                    .unwrap()
+                    .reshape((n, c, ho, wo, 2))
+                    .unwrap()
+                    .narrow(4, 0, 1)
+                    .unwrap()
+                    .squeeze(4)
+                    .unwrap();
                 out = Some(match out {
                     None => s,
                     Some(o) => o.maximum(&s).unwrap(),
@@ -126,16 +169,36 @@ impl Ref {
     }
 
     fn forward(&self, x: &CT, train: bool) -> CT {
-        let mut y = self.bn(&self.conv(x, "encoder.conv1", 2, 3), "encoder.bn1", train, true);
+        let mut y = self.bn(
+            &self.conv(x, "encoder.conv1", 2, 3),
+            "encoder.bn1",
+            train,
+            true,
+        );
         y = Self::maxpool(&y);
         for (l, s) in [(1, 1), (2, 2), (3, 2), (4, 2)] {
             for j in 0..2 {
                 let p = format!("encoder.layer{l}.{j}");
                 let st = if j == 0 { s } else { 1 };
-                let a = self.bn(&self.conv(&y, &format!("{p}.conv1"), st, 1), &format!("{p}.bn1"), train, true);
-                let b = self.bn(&self.conv(&a, &format!("{p}.conv2"), 1, 1), &format!("{p}.bn2"), train, false);
+                let a = self.bn(
+                    &self.conv(&y, &format!("{p}.conv1"), st, 1),
+                    &format!("{p}.bn1"),
+                    train,
+                    true,
+                );
+                let b = self.bn(
+                    &self.conv(&a, &format!("{p}.conv2"), 1, 1),
+                    &format!("{p}.bn2"),
+                    train,
+                    false,
+                );
                 let sc = if self.vars.contains_key(&format!("{p}.downsample.0.weight")) {
-                    self.bn(&self.conv(&y, &format!("{p}.downsample.0"), st, 0), &format!("{p}.downsample.1"), train, false)
+                    self.bn(
+                        &self.conv(&y, &format!("{p}.downsample.0"), st, 0),
+                        &format!("{p}.downsample.1"),
+                        train,
+                        false,
+                    )
                 } else {
                     y.clone()
                 };
@@ -145,24 +208,46 @@ impl Ref {
         for s in 0..5 {
             let (_, _, h, w) = y.dims4().unwrap();
             let u = y.upsample_nearest2d(2 * h, 2 * w).unwrap();
-            y = self.bn(&self.conv(&u, &format!("decoder.{}", 4 * s + 1), 1, 1), &format!("decoder.{}", 4 * s + 2), train, true);
+            y = self.bn(
+                &self.conv(&u, &format!("decoder.{}", 4 * s + 1), 1, 1),
+                &format!("decoder.{}", 4 * s + 2),
+                train,
+                true,
+            );
         }
         self.conv(&y, "decoder.20", 1, 1)
     }
 }
 
 fn check_net(n: usize, h: usize, w: usize, seed: u64) {
-    let mut net = DenseBodyNet::new(NetConfig { resolution: 64, upsample: UpsampleMode::Nearest }, seed).unwrap();
+    let mut net = DenseBodyNet::new(
+        NetConfig {
+            resolution: 64,
+            upsample: UpsampleMode::Nearest,
+        },
+        seed,
+    )
+    .unwrap();
     let x = randn(n, h, w, 3, seed + 1);
     let mut r = Ref::new(&net);
     let y = net.forward_train(&x).unwrap().clone();
     r.masks = masks(&net);
     assert_eq!(y.shape(), (n, h, w, 3));
     let yc = r.forward(&to_candle(&x).to_dtype(DType::F64).unwrap(), true);
-    assert_close("net forward (train)", &y.data, &from_candle(&yc.to_dtype(DType::F32).unwrap()).data, 1e-4);
+    assert_close(
+        "net forward (train)",
+        &y.data,
+        &from_candle(&yc.to_dtype(DType::F32).unwrap()).data,
+        1e-4,
+    );
 
     let gy = randn(n, h, w, 3, seed + 2);
-    let grads = (yc * to_candle(&gy).to_dtype(DType::F64).unwrap()).unwrap().sum_all().unwrap().backward().unwrap();
+    let grads = (yc * to_candle(&gy).to_dtype(DType::F64).unwrap())
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap();
     net.zero_grad();
     net.backward(&gy).unwrap();
     let mut checked = 0;
@@ -171,7 +256,10 @@ fn check_net(n: usize, h: usize, w: usize, seed: u64) {
         let mut pairs: Vec<(String, Vec<f32>)> = Vec::new();
         match m {
             Module::Conv(c) => {
-                pairs.push((format!("{name}.weight"), hwio_to_oihw(&c.weight.grad, c.cout, c.cin, c.k)));
+                pairs.push((
+                    format!("{name}.weight"),
+                    hwio_to_oihw(&c.weight.grad, c.cout, c.cin, c.k),
+                ));
                 if let Some(b) = &c.bias {
                     pairs.push((format!("{name}.bias"), b.grad.clone()));
                 }
@@ -182,7 +270,13 @@ fn check_net(n: usize, h: usize, w: usize, seed: u64) {
             }
         }
         for (pn, ours) in pairs {
-            let want = flat(&grads.get(&r.vars[&pn]).unwrap().to_dtype(DType::F32).unwrap());
+            let want = flat(
+                &grads
+                    .get(&r.vars[&pn])
+                    .unwrap()
+                    .to_dtype(DType::F32)
+                    .unwrap(),
+            );
             // BN before a BN-normalised layer has near-zero true gradients in places;
             // compare relative to the tensor's largest gradient.
             let e = rel_err(&ours, &want);
@@ -192,7 +286,11 @@ fn check_net(n: usize, h: usize, w: usize, seed: u64) {
             checked += 1;
         }
     }
-    assert!(failures.is_empty(), "gradient mismatches:\n{}", failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "gradient mismatches:\n{}",
+        failures.join("\n")
+    );
     // 26 conv weights + head bias + 25 BNs x (weight, bias).
     assert_eq!(checked, 77, "every parameter tensor is checked");
 
@@ -201,7 +299,12 @@ fn check_net(n: usize, h: usize, w: usize, seed: u64) {
     let r2 = Ref::new(&net);
     let yi = net.infer(&x).unwrap();
     let yc = r2.forward(&to_candle(&x).to_dtype(DType::F64).unwrap(), false);
-    assert_close("net inference (folded BN)", &yi.data, &from_candle(&yc.to_dtype(DType::F32).unwrap()).data, 1e-4);
+    assert_close(
+        "net inference (folded BN)",
+        &yi.data,
+        &from_candle(&yc.to_dtype(DType::F32).unwrap()).data,
+        1e-4,
+    );
 }
 
 #[test]
@@ -216,19 +319,52 @@ fn net_matches_candle_batch1_non_square() {
 
 #[test]
 fn net_rejects_bad_shapes_and_order() {
-    let mut net = DenseBodyNet::new(NetConfig { resolution: 64, ..Default::default() }, 0).unwrap();
-    assert!(net.backward(&Tensor::zeros(1, 64, 64, 3)).is_err(), "backward before forward");
-    assert!(net.forward_train(&Tensor::zeros(1, 60, 64, 3)).is_err(), "not a multiple of 32");
-    assert!(net.forward_train(&Tensor::zeros(1, 64, 64, 4)).is_err(), "4 channels");
+    let mut net = DenseBodyNet::new(
+        NetConfig {
+            resolution: 64,
+            ..Default::default()
+        },
+        0,
+    )
+    .unwrap();
+    assert!(
+        net.backward(&Tensor::zeros(1, 64, 64, 3)).is_err(),
+        "backward before forward"
+    );
+    assert!(
+        net.forward_train(&Tensor::zeros(1, 60, 64, 3)).is_err(),
+        "not a multiple of 32"
+    );
+    assert!(
+        net.forward_train(&Tensor::zeros(1, 64, 64, 4)).is_err(),
+        "4 channels"
+    );
     assert!(net.infer(&Tensor::zeros(1, 48, 64, 3)).is_err());
     net.forward_train(&Tensor::zeros(1, 64, 64, 3)).unwrap();
-    assert!(net.backward(&Tensor::zeros(1, 32, 32, 3)).is_err(), "wrong gradient shape");
-    assert!(DenseBodyNet::new(NetConfig { resolution: 100, ..Default::default() }, 0).is_err());
+    assert!(
+        net.backward(&Tensor::zeros(1, 32, 32, 3)).is_err(),
+        "wrong gradient shape"
+    );
+    assert!(DenseBodyNet::new(
+        NetConfig {
+            resolution: 100,
+            ..Default::default()
+        },
+        0
+    )
+    .is_err());
 }
 
 #[test]
 fn adam_reduces_a_regression_loss() {
-    let mut net = DenseBodyNet::new(NetConfig { resolution: 32, ..Default::default() }, 5).unwrap();
+    let mut net = DenseBodyNet::new(
+        NetConfig {
+            resolution: 32,
+            ..Default::default()
+        },
+        5,
+    )
+    .unwrap();
     let x = randn(4, 32, 32, 3, 6);
     let t = randn(4, 32, 32, 3, 7);
     let mut adam = Adam::new(1e-3);
@@ -237,15 +373,37 @@ fn adam_reduces_a_regression_loss() {
         net.zero_grad();
         let y = net.forward_train(&x).unwrap();
         let nel = y.len() as f32;
-        let g: Vec<f32> = y.data.iter().zip(&t.data).map(|(a, b)| 2.0 * (a - b) / nel).collect();
-        losses.push(y.data.iter().zip(&t.data).map(|(a, b)| (a - b) * (a - b)).sum::<f32>() / nel);
+        let g: Vec<f32> = y
+            .data
+            .iter()
+            .zip(&t.data)
+            .map(|(a, b)| 2.0 * (a - b) / nel)
+            .collect();
+        losses.push(
+            y.data
+                .iter()
+                .zip(&t.data)
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f32>()
+                / nel,
+        );
         let g = Tensor::from_vec(4, 32, 32, 3, g).unwrap();
         net.backward(&g).unwrap();
         adam.step(&mut net.params_and_grads()).unwrap();
     }
-    assert!(losses[14] < 0.7 * losses[0], "loss did not drop: {losses:?}");
+    assert!(
+        losses[14] < 0.7 * losses[0],
+        "loss did not drop: {losses:?}"
+    );
     // A parameter list of another shape is refused.
-    let mut other = DenseBodyNet::new(NetConfig { resolution: 32, upsample: UpsampleMode::Bilinear }, 5).unwrap();
+    let mut other = DenseBodyNet::new(
+        NetConfig {
+            resolution: 32,
+            upsample: UpsampleMode::Bilinear,
+        },
+        5,
+    )
+    .unwrap();
     let mut ps = other.params_and_grads();
     ps.pop();
     assert!(adam.step(&mut ps).is_err());

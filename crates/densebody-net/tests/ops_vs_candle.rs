@@ -13,7 +13,19 @@ use densebody_net::Tensor;
 const TOL: f32 = 1e-4;
 
 #[allow(clippy::too_many_arguments)]
-fn check_conv(n: usize, h: usize, w: usize, cin: usize, cout: usize, k: usize, s: usize, p: usize, up: usize, bias: bool, seed: u64) {
+fn check_conv(
+    n: usize,
+    h: usize,
+    w: usize,
+    cin: usize,
+    cout: usize,
+    k: usize,
+    s: usize,
+    p: usize,
+    up: usize,
+    bias: bool,
+    seed: u64,
+) {
     let what = format!("conv n{n} {h}x{w} {cin}->{cout} k{k} s{s} p{p} up{up} bias{bias}");
     let mut conv = Conv2d::new(cin, cout, k, s, p, up, bias, &mut rng(seed));
     let x = randn(n, h, w, cin, seed + 1);
@@ -24,13 +36,27 @@ fn check_conv(n: usize, h: usize, w: usize, cin: usize, cout: usize, k: usize, s
 
     let xv = Var::from_tensor(&to_candle(&x)).unwrap();
     let wv = Var::from_vec(conv.weight_oihw(), (cout, cin, k, k), &Device::Cpu).unwrap();
-    let xin = if up > 1 { xv.upsample_nearest2d(h * up, w * up).unwrap() } else { xv.as_tensor().clone() };
+    let xin = if up > 1 {
+        xv.upsample_nearest2d(h * up, w * up).unwrap()
+    } else {
+        xv.as_tensor().clone()
+    };
     let mut y = xin.conv2d(&wv, p, s, 1, 1).unwrap();
-    let bv = conv.bias.as_ref().map(|b| Var::from_vec(b.data.clone(), cout, &Device::Cpu).unwrap());
+    let bv = conv
+        .bias
+        .as_ref()
+        .map(|b| Var::from_vec(b.data.clone(), cout, &Device::Cpu).unwrap());
     if let Some(b) = &bv {
-        y = y.broadcast_add(&b.reshape((1, cout, 1, 1)).unwrap()).unwrap();
+        y = y
+            .broadcast_add(&b.reshape((1, cout, 1, 1)).unwrap())
+            .unwrap();
     }
-    assert_close(&format!("{what} forward"), &conv.out.data, &from_candle(&y).data, TOL);
+    assert_close(
+        &format!("{what} forward"),
+        &conv.out.data,
+        &from_candle(&y).data,
+        TOL,
+    );
 
     let loss = (y * to_candle(&gy)).unwrap().sum_all().unwrap();
     let grads = loss.backward().unwrap();
@@ -39,16 +65,31 @@ fn check_conv(n: usize, h: usize, w: usize, cin: usize, cout: usize, k: usize, s
     let ref_gx = from_candle(grads.get(&xv).unwrap());
     assert_close(&format!("{what} input grad"), &gx.data, &ref_gx.data, TOL);
     let gw = hwio_to_oihw(&conv.weight.grad, cout, cin, k);
-    assert_close(&format!("{what} weight grad"), &gw, &flat(grads.get(&wv).unwrap()), TOL);
+    assert_close(
+        &format!("{what} weight grad"),
+        &gw,
+        &flat(grads.get(&wv).unwrap()),
+        TOL,
+    );
     if let Some(b) = &bv {
         let gb = &conv.bias.as_ref().unwrap().grad;
-        assert_close(&format!("{what} bias grad"), gb, &flat(grads.get(b).unwrap()), TOL);
+        assert_close(
+            &format!("{what} bias grad"),
+            gb,
+            &flat(grads.get(b).unwrap()),
+            TOL,
+        );
     }
     // Gradients accumulate: a second backward doubles them.
     let before = conv.weight.grad.clone();
     conv.backward(&x, &gy, None, &mut ws).unwrap();
     let twice: Vec<f32> = before.iter().map(|v| 2.0 * v).collect();
-    assert_close(&format!("{what} accumulated weight grad"), &conv.weight.grad, &twice, TOL);
+    assert_close(
+        &format!("{what} accumulated weight grad"),
+        &conv.weight.grad,
+        &twice,
+        TOL,
+    );
 }
 
 #[test]
@@ -60,6 +101,8 @@ fn conv_small_shapes_match_candle() {
     check_conv(1, 11, 13, 3, 8, 7, 2, 3, 1, false, 50); // the stem's 7x7/2
     check_conv(2, 6, 6, 4, 4, 1, 1, 0, 1, true, 60); // pointwise
     check_conv(1, 1, 1, 2, 3, 3, 1, 1, 1, false, 70); // 1x1 image, all padding
+    check_conv(2, 9, 7, 5, 3, 3, 2, 1, 1, true, 140); // 3 outputs, strided
+    check_conv(1, 6, 7, 4, 2, 5, 1, 2, 1, false, 150); // 5x5, 2 outputs
 }
 
 #[test]
@@ -77,11 +120,19 @@ fn conv_banded_shapes_match_candle() {
 fn conv_rejects_bad_input() {
     let mut conv = Conv2d::new(4, 4, 3, 1, 0, 1, false, &mut rng(1));
     let mut ws = Workspace::new();
-    assert!(conv.forward(&randn(1, 5, 5, 3, 1), &mut ws).is_err(), "wrong channel count");
-    assert!(conv.forward(&randn(1, 2, 5, 4, 1), &mut ws).is_err(), "kernel larger than input");
+    assert!(
+        conv.forward(&randn(1, 5, 5, 3, 1), &mut ws).is_err(),
+        "wrong channel count"
+    );
+    assert!(
+        conv.forward(&randn(1, 2, 5, 4, 1), &mut ws).is_err(),
+        "kernel larger than input"
+    );
     conv.forward(&randn(1, 5, 5, 4, 1), &mut ws).unwrap();
     let bad_gy = randn(1, 4, 4, 4, 2);
-    assert!(conv.backward(&randn(1, 5, 5, 4, 1), &bad_gy, None, &mut ws).is_err());
+    assert!(conv
+        .backward(&randn(1, 5, 5, 4, 1), &bad_gy, None, &mut ws)
+        .is_err());
 }
 
 fn candle_bn(x: &CT, gamma: &CT, beta: &CT, eps: f64, relu: bool) -> CT {
@@ -89,7 +140,9 @@ fn candle_bn(x: &CT, gamma: &CT, beta: &CT, eps: f64, relu: bool) -> CT {
     let mean = x.mean_keepdim((0, 2, 3)).unwrap();
     let xc = x.broadcast_sub(&mean).unwrap();
     let var = xc.sqr().unwrap().mean_keepdim((0, 2, 3)).unwrap();
-    let xh = xc.broadcast_div(&(var + eps).unwrap().sqrt().unwrap()).unwrap();
+    let xh = xc
+        .broadcast_div(&(var + eps).unwrap().sqrt().unwrap())
+        .unwrap();
     let y = xh
         .broadcast_mul(&gamma.reshape((1, c, 1, 1)).unwrap())
         .unwrap()
@@ -117,23 +170,68 @@ fn check_bn(n: usize, h: usize, w: usize, c: usize, relu: bool, seed: u64) {
     let gv = Var::from_vec(layer.gamma.data.clone(), c, &Device::Cpu).unwrap();
     let bv = Var::from_vec(layer.beta.data.clone(), c, &Device::Cpu).unwrap();
     let y = candle_bn(&xv, &gv, &bv, 1e-5, relu);
-    assert_close(&format!("{what} forward"), &layer.out.data, &from_candle(&y).data, TOL);
+    assert_close(
+        &format!("{what} forward"),
+        &layer.out.data,
+        &from_candle(&y).data,
+        TOL,
+    );
     let gy = randn(n, h, w, c, seed + 3);
-    let grads = (y * to_candle(&gy)).unwrap().sum_all().unwrap().backward().unwrap();
+    let grads = (y * to_candle(&gy))
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap();
     let mut gx = Tensor::default();
     layer.backward(&x, &gy, &mut gx).unwrap();
-    assert_close(&format!("{what} input grad"), &gx.data, &from_candle(grads.get(&xv).unwrap()).data, TOL);
-    assert_close(&format!("{what} gamma grad"), &layer.gamma.grad, &flat(grads.get(&gv).unwrap()), TOL);
-    assert_close(&format!("{what} beta grad"), &layer.beta.grad, &flat(grads.get(&bv).unwrap()), TOL);
+    assert_close(
+        &format!("{what} input grad"),
+        &gx.data,
+        &from_candle(grads.get(&xv).unwrap()).data,
+        TOL,
+    );
+    assert_close(
+        &format!("{what} gamma grad"),
+        &layer.gamma.grad,
+        &flat(grads.get(&gv).unwrap()),
+        TOL,
+    );
+    assert_close(
+        &format!("{what} beta grad"),
+        &layer.beta.grad,
+        &flat(grads.get(&bv).unwrap()),
+        TOL,
+    );
     // Running statistics: momentum 0.1, unbiased variance (PyTorch).
     let m = (n * h * w) as f64;
     let xc = to_candle(&x);
     let mean = flat(&xc.mean_keepdim((0, 2, 3)).unwrap());
-    let var = flat(&xc.broadcast_sub(&xc.mean_keepdim((0, 2, 3)).unwrap()).unwrap().sqr().unwrap().mean_keepdim((0, 2, 3)).unwrap());
+    let var = flat(
+        &xc.broadcast_sub(&xc.mean_keepdim((0, 2, 3)).unwrap())
+            .unwrap()
+            .sqr()
+            .unwrap()
+            .mean_keepdim((0, 2, 3))
+            .unwrap(),
+    );
     let want_mean: Vec<f32> = mean.iter().map(|v| 0.1 * v).collect();
-    let want_var: Vec<f32> = var.iter().map(|v| 0.9 + 0.1 * (*v as f64 * m / (m - 1.0)) as f32).collect();
-    assert_close(&format!("{what} running mean"), &layer.running_mean, &want_mean, TOL);
-    assert_close(&format!("{what} running var"), &layer.running_var, &want_var, TOL);
+    let want_var: Vec<f32> = var
+        .iter()
+        .map(|v| 0.9 + 0.1 * (*v as f64 * m / (m - 1.0)) as f32)
+        .collect();
+    assert_close(
+        &format!("{what} running mean"),
+        &layer.running_mean,
+        &want_mean,
+        TOL,
+    );
+    assert_close(
+        &format!("{what} running var"),
+        &layer.running_var,
+        &want_var,
+        TOL,
+    );
 }
 
 #[test]
@@ -149,7 +247,10 @@ fn batch_norm_backward_requires_forward() {
     let mut layer = BatchNorm2d::new(3, false);
     let x = randn(1, 2, 2, 3, 1);
     assert!(layer.backward(&x, &x, &mut Tensor::default()).is_err());
-    assert!(layer.forward_train(&randn(1, 2, 2, 4, 1)).is_err(), "wrong channel count");
+    assert!(
+        layer.forward_train(&randn(1, 2, 2, 4, 1)).is_err(),
+        "wrong channel count"
+    );
 }
 
 /// Distinct, well-separated values so the argmax never changes under a +-0.25 step.
@@ -161,7 +262,16 @@ fn spaced(n: usize, h: usize, w: usize, c: usize, seed: u64) -> Tensor {
         let j = rand::Rng::random_range(&mut r, 0..=i);
         idx.swap(i, j);
     }
-    Tensor::from_vec(n, h, w, c, idx.into_iter().map(|v| v as f32 - len as f32 / 2.0).collect()).unwrap()
+    Tensor::from_vec(
+        n,
+        h,
+        w,
+        c,
+        idx.into_iter()
+            .map(|v| v as f32 - len as f32 / 2.0)
+            .collect(),
+    )
+    .unwrap()
 }
 
 fn check_maxpool(n: usize, h: usize, w: usize, c: usize, seed: u64) {
@@ -179,7 +289,12 @@ fn check_maxpool(n: usize, h: usize, w: usize, c: usize, seed: u64) {
     let xc = CT::cat(&[&neg(2, 1, &xc), &xc, &neg(2, 1, &xc)], 2).unwrap();
     let xc = CT::cat(&[&neg(3, 1, &xc), &xc, &neg(3, 1, &xc)], 3).unwrap();
     let y = xc.max_pool2d_with_stride(3, 2).unwrap();
-    assert_close(&format!("{what} forward"), &mp.out.data, &from_candle(&y).data, 0.0);
+    assert_close(
+        &format!("{what} forward"),
+        &mp.out.data,
+        &from_candle(&y).data,
+        0.0,
+    );
     // Backward against exact finite differences of L = sum(y * r).
     let r = randn(mp.out.n, mp.out.h, mp.out.w, mp.out.c, seed + 1);
     let mut gx = Tensor::default();
@@ -187,7 +302,12 @@ fn check_maxpool(n: usize, h: usize, w: usize, c: usize, seed: u64) {
     let loss = |t: &Tensor| -> f64 {
         let mut m = MaxPool2d::new(3, 2, 1);
         m.forward(t).unwrap();
-        m.out.data.iter().zip(&r.data).map(|(a, b)| *a as f64 * *b as f64).sum()
+        m.out
+            .data
+            .iter()
+            .zip(&r.data)
+            .map(|(a, b)| *a as f64 * *b as f64)
+            .sum()
     };
     let mut fd = vec![0f32; x.len()];
     for (i, f) in fd.iter_mut().enumerate() {
@@ -197,7 +317,12 @@ fn check_maxpool(n: usize, h: usize, w: usize, c: usize, seed: u64) {
         xm.data[i] -= 0.25;
         *f = ((loss(&xp) - loss(&xm)) / 0.5) as f32;
     }
-    assert_close(&format!("{what} backward vs finite differences"), &gx.data, &fd, TOL);
+    assert_close(
+        &format!("{what} backward vs finite differences"),
+        &gx.data,
+        &fd,
+        TOL,
+    );
 }
 
 #[test]
@@ -227,10 +352,20 @@ fn nearest_upsample_matches_candle() {
         let yc = xv.upsample_nearest2d(h * s, w * s).unwrap();
         assert_close("nearest forward", &y, &from_candle(&yc).data, 0.0);
         let gy = randn(n, h * s, w * s, c, 8);
-        let grads = (yc * to_candle(&gy)).unwrap().sum_all().unwrap().backward().unwrap();
+        let grads = (yc * to_candle(&gy))
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
         let mut gx = vec![0.0; x.len()];
         upsample::nearest_backward(&gy.data, n, h, w, c, s, &mut gx);
-        assert_close("nearest backward", &gx, &from_candle(grads.get(&xv).unwrap()).data, TOL);
+        assert_close(
+            "nearest backward",
+            &gx,
+            &from_candle(grads.get(&xv).unwrap()).data,
+            TOL,
+        );
     }
 }
 
@@ -241,7 +376,12 @@ fn bilinear_upsample_matches_candle_and_exact_jacobian() {
         let mut y = vec![0.0; n * ho * wo * c];
         upsample::bilinear_forward(&x.data, n, h, w, c, ho, wo, &mut y);
         let yc = to_candle(&x).upsample_bilinear2d(ho, wo, false).unwrap();
-        assert_close(&format!("bilinear forward {h}x{w}->{ho}x{wo}"), &y, &from_candle(&yc).data, TOL);
+        assert_close(
+            &format!("bilinear forward {h}x{w}->{ho}x{wo}"),
+            &y,
+            &from_candle(&yc).data,
+            TOL,
+        );
         // The op is linear: column j of the Jacobian is the output for the unit input e_j.
         let gy = randn(n, ho, wo, c, 10);
         let mut gx = vec![0.0; x.len()];
@@ -252,7 +392,11 @@ fn bilinear_upsample_matches_candle_and_exact_jacobian() {
         for (j, v) in jac.iter_mut().enumerate() {
             e[j] = 1.0;
             upsample::bilinear_forward(&e, n, h, w, c, ho, wo, &mut out);
-            *v = out.iter().zip(&gy.data).map(|(a, b)| *a as f64 * *b as f64).sum::<f64>() as f32;
+            *v = out
+                .iter()
+                .zip(&gy.data)
+                .map(|(a, b)| *a as f64 * *b as f64)
+                .sum::<f64>() as f32;
             e[j] = 0.0;
         }
         assert_close("bilinear backward vs Jacobian", &gx, &jac, TOL);
@@ -263,13 +407,19 @@ fn bilinear_upsample_matches_candle_and_exact_jacobian() {
 fn channel_stats_are_accurate_with_large_offsets() {
     // One-pass f64 moments stay accurate when the mean dwarfs the spread.
     let c = 3;
-    let x: Vec<f32> = (0..3000).map(|i| 1000.0 + ((i * 7919) % 13) as f32 * 0.01).collect();
+    let x: Vec<f32> = (0..3000)
+        .map(|i| 1000.0 + ((i * 7919) % 13) as f32 * 0.01)
+        .collect();
     let (mean, var) = bn::channel_stats(&x, c);
     for ch in 0..c {
         let vals: Vec<f64> = x.iter().skip(ch).step_by(c).map(|v| *v as f64).collect();
         let m = vals.iter().sum::<f64>() / vals.len() as f64;
         let v = vals.iter().map(|a| (a - m) * (a - m)).sum::<f64>() / vals.len() as f64;
         assert!((mean[ch] as f64 - m).abs() < 1e-3);
-        assert!((var[ch] as f64 - v).abs() / v < 1e-3, "var {} vs {v}", var[ch]);
+        assert!(
+            (var[ch] as f64 - v).abs() / v < 1e-3,
+            "var {} vs {v}",
+            var[ch]
+        );
     }
 }

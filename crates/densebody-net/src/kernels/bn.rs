@@ -42,9 +42,16 @@ pub fn channel_stats(x: &[f32], c: usize) -> (Vec<f32>, Vec<f32>) {
             }
             (s, q)
         })
-        .reduce(|| (vec![0f64; c], vec![0f64; c]), |a, b| (add_vecs(a.0, b.0), add_vecs(a.1, b.1)));
+        .reduce(
+            || (vec![0f64; c], vec![0f64; c]),
+            |a, b| (add_vecs(a.0, b.0), add_vecs(a.1, b.1)),
+        );
     let mean: Vec<f64> = s.iter().map(|s| s / m).collect();
-    let var = sq.iter().zip(&mean).map(|(q, mu)| (q / m - mu * mu).max(0.0) as f32).collect();
+    let var = sq
+        .iter()
+        .zip(&mean)
+        .map(|(q, mu)| (q / m - mu * mu).max(0.0) as f32)
+        .collect();
     (mean.into_iter().map(|v| v as f32).collect(), var)
 }
 
@@ -52,23 +59,37 @@ pub fn channel_stats(x: &[f32], c: usize) -> (Vec<f32>, Vec<f32>) {
 pub fn scale_shift(x: &[f32], y: &mut [f32], scale: &[f32], shift: &[f32], relu: bool) {
     let c = scale.len();
     let rc = rows_per_chunk(c) * c;
-    y.par_chunks_mut(rc).zip(x.par_chunks(rc)).for_each(|(yc, xc)| {
-        for (yr, xr) in yc.chunks_exact_mut(c).zip(xc.chunks_exact(c)) {
-            for i in 0..c {
-                let v = xr[i] * scale[i] + shift[i];
-                yr[i] = if relu { v.max(0.0) } else { v };
+    y.par_chunks_mut(rc)
+        .zip(x.par_chunks(rc))
+        .for_each(|(yc, xc)| {
+            for (yr, xr) in yc.chunks_exact_mut(c).zip(xc.chunks_exact(c)) {
+                for i in 0..c {
+                    let v = xr[i] * scale[i] + shift[i];
+                    yr[i] = if relu { v.max(0.0) } else { v };
+                }
             }
-        }
-    });
+        });
 }
 
 /// Training-mode forward: normalises with the batch statistics; returns (mean, invstd).
-pub fn bn_train_forward(x: &[f32], y: &mut [f32], gamma: &[f32], beta: &[f32], eps: f32, relu: bool) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+pub fn bn_train_forward(
+    x: &[f32],
+    y: &mut [f32],
+    gamma: &[f32],
+    beta: &[f32],
+    eps: f32,
+    relu: bool,
+) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let c = gamma.len();
     let (mean, var) = channel_stats(x, c);
     let invstd: Vec<f32> = var.iter().map(|v| 1.0 / (v + eps).sqrt()).collect();
     let scale: Vec<f32> = gamma.iter().zip(&invstd).map(|(g, s)| g * s).collect();
-    let shift: Vec<f32> = beta.iter().zip(&mean).zip(&scale).map(|((b, m), s)| b - m * s).collect();
+    let shift: Vec<f32> = beta
+        .iter()
+        .zip(&mean)
+        .zip(&scale)
+        .map(|((b, m), s)| b - m * s)
+        .collect();
     scale_shift(x, y, &scale, &shift, relu);
     (mean, invstd, var)
 }
@@ -99,7 +120,11 @@ pub fn bn_train_backward(
         .map(|((gc, xc), yc)| {
             let mut a = vec![0f64; c];
             let mut b = vec![0f64; c];
-            for ((gr, xr), yr) in gc.chunks_exact(c).zip(xc.chunks_exact(c)).zip(yc.chunks_exact(c)) {
+            for ((gr, xr), yr) in gc
+                .chunks_exact(c)
+                .zip(xc.chunks_exact(c))
+                .zip(yc.chunks_exact(c))
+            {
                 for i in 0..c {
                     let g = if relu && yr[i] <= 0.0 { 0.0 } else { gr[i] };
                     a[i] += g as f64;
@@ -108,7 +133,10 @@ pub fn bn_train_backward(
             }
             (a, b)
         })
-        .reduce(|| (vec![0f64; c], vec![0f64; c]), |p, q| (add_vecs(p.0, q.0), add_vecs(p.1, q.1)));
+        .reduce(
+            || (vec![0f64; c], vec![0f64; c]),
+            |p, q| (add_vecs(p.0, q.0), add_vecs(p.1, q.1)),
+        );
     for i in 0..c {
         gbeta[i] += sg[i] as f32;
         ggamma[i] += sgx[i] as f32;
@@ -121,7 +149,12 @@ pub fn bn_train_backward(
         .zip(gy.par_chunks(rc))
         .zip(x.par_chunks(rc).zip(y.par_chunks(rc)))
         .for_each(|((oc, gc), (xc, yc))| {
-            for (((or, gr), xr), yr) in oc.chunks_exact_mut(c).zip(gc.chunks_exact(c)).zip(xc.chunks_exact(c)).zip(yc.chunks_exact(c)) {
+            for (((or, gr), xr), yr) in oc
+                .chunks_exact_mut(c)
+                .zip(gc.chunks_exact(c))
+                .zip(xc.chunks_exact(c))
+                .zip(yc.chunks_exact(c))
+            {
                 for i in 0..c {
                     let g = if relu && yr[i] <= 0.0 { 0.0 } else { gr[i] };
                     let xh = (xr[i] - mean[i]) * invstd[i];

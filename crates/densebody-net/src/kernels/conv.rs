@@ -33,14 +33,36 @@ pub struct ConvGeom {
 impl ConvGeom {
     /// Geometry of a convolution; `None` when the kernel does not fit the input.
     #[allow(clippy::too_many_arguments)]
-    pub fn new(n: usize, h: usize, w: usize, cin: usize, cout: usize, k: usize, stride: usize, pad: usize, up: usize) -> Option<Self> {
+    pub fn new(
+        n: usize,
+        h: usize,
+        w: usize,
+        cin: usize,
+        cout: usize,
+        k: usize,
+        stride: usize,
+        pad: usize,
+        up: usize,
+    ) -> Option<Self> {
         let (lh, lw) = (h * up, w * up);
         if stride == 0 || up == 0 || lh + 2 * pad < k || lw + 2 * pad < k {
             return None;
         }
         let ho = (lh + 2 * pad - k) / stride + 1;
         let wo = (lw + 2 * pad - k) / stride + 1;
-        Some(ConvGeom { n, h, w, cin, cout, k, stride, pad, up, ho, wo })
+        Some(ConvGeom {
+            n,
+            h,
+            w,
+            cin,
+            cout,
+            k,
+            stride,
+            pad,
+            up,
+            ho,
+            wo,
+        })
     }
     /// Inner GEMM dimension.
     pub fn kdim(&self) -> usize {
@@ -183,7 +205,8 @@ fn im2col(g: &ConvGeom, x: &[f32], b: usize, oh0: usize, oh1: usize, a: &mut [f3
                 if inner && ih >= 0 && ih < lh {
                     // The whole kernel row is one contiguous NHWC run.
                     let src = (ih as usize * g.w + iw0 as usize) * cin;
-                    row[ki * g.k * cin..(ki + 1) * g.k * cin].copy_from_slice(&img[src..src + g.k * cin]);
+                    row[ki * g.k * cin..(ki + 1) * g.k * cin]
+                        .copy_from_slice(&img[src..src + g.k * cin]);
                     continue;
                 }
                 for kj in 0..g.k {
@@ -218,9 +241,27 @@ fn full_im2col(g: &ConvGeom, x: &[f32], a: &mut [f32]) {
 
 /// `y = a * w` (`a`: m x k, `w`: k x n), with a dot-product kernel when n is tiny
 /// (the 3-channel head), where a GEMM wastes most of its register tile.
-fn small_or_gemm(m: usize, n: usize, k: usize, a: &[f32], w: &[f32], y: &mut [f32], parallel: bool) {
+fn small_or_gemm(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: &[f32],
+    w: &[f32],
+    y: &mut [f32],
+    parallel: bool,
+) {
     if n > 4 {
-        gemm(m, n, k, Mat::rows(a, k), Mat::rows(w, n), y, n, false, parallel);
+        gemm(
+            m,
+            n,
+            k,
+            Mat::rows(a, k),
+            Mat::rows(w, n),
+            y,
+            n,
+            false,
+            parallel,
+        );
         return;
     }
     let mut wt = vec![0f32; n * k];
@@ -238,7 +279,9 @@ fn small_or_gemm(m: usize, n: usize, k: usize, a: &[f32], w: &[f32], y: &mut [f3
         }
     };
     if parallel {
-        y.par_chunks_mut(256 * n).enumerate().for_each(|(i, ys)| rows(ys, i * 256));
+        y.par_chunks_mut(256 * n)
+            .enumerate()
+            .for_each(|(i, ys)| rows(ys, i * 256));
     } else {
         rows(y, 0);
     }
@@ -247,7 +290,17 @@ fn small_or_gemm(m: usize, n: usize, k: usize, a: &[f32], w: &[f32], y: &mut [f3
 /// `gw (k x n) += a^T * gy` (`a`: m x k, `gy`: m x n).
 fn wgrad(m: usize, n: usize, k: usize, a: &[f32], gy: &[f32], gw: &mut [f32], parallel: bool) {
     if n > 4 {
-        gemm(k, n, m, Mat::trans(a, k), Mat::rows(gy, n), gw, n, true, parallel);
+        gemm(
+            k,
+            n,
+            m,
+            Mat::trans(a, k),
+            Mat::rows(gy, n),
+            gw,
+            n,
+            true,
+            parallel,
+        );
         return;
     }
     // Tiny n: accumulate transposed (n x k) with vectorised axpys.
@@ -256,7 +309,10 @@ fn wgrad(m: usize, n: usize, k: usize, a: &[f32], gy: &[f32], gw: &mut [f32], pa
         let ar = &a[r * k..(r + 1) * k];
         for o in 0..n {
             let s = gy[r * n + o];
-            t[o * k..(o + 1) * k].iter_mut().zip(ar).for_each(|(t, a)| *t += s * a);
+            t[o * k..(o + 1) * k]
+                .iter_mut()
+                .zip(ar)
+                .for_each(|(t, a)| *t += s * a);
         }
     }
     for kk in 0..k {
@@ -269,7 +325,17 @@ fn wgrad(m: usize, n: usize, k: usize, a: &[f32], gy: &[f32], gw: &mut [f32], pa
 /// `d (m x k) = gy * w^T` (`gy`: m x n, `w`: k x n).
 fn dgrad(m: usize, n: usize, k: usize, gy: &[f32], w: &[f32], d: &mut [f32], parallel: bool) {
     if n > 4 {
-        gemm(m, k, n, Mat::rows(gy, n), Mat::trans(w, n), d, k, false, parallel);
+        gemm(
+            m,
+            k,
+            n,
+            Mat::rows(gy, n),
+            Mat::trans(w, n),
+            d,
+            k,
+            false,
+            parallel,
+        );
         return;
     }
     let mut wt = vec![0f32; n * k];
@@ -282,7 +348,9 @@ fn dgrad(m: usize, n: usize, k: usize, gy: &[f32], w: &[f32], d: &mut [f32], par
         dr.fill(0.0);
         for o in 0..n {
             let s = gy[r * n + o];
-            dr.iter_mut().zip(&wt[o * k..(o + 1) * k]).for_each(|(d, w)| *d += s * w);
+            dr.iter_mut()
+                .zip(&wt[o * k..(o + 1) * k])
+                .for_each(|(d, w)| *d += s * w);
         }
     }
 }
@@ -341,7 +409,14 @@ fn check_len(what: &str, got: usize, want: usize) {
 }
 
 /// `y = epilogue(conv(x, w))`. `x`: NHWC input, `w`: `K x Cout`, `y`: NHWC output.
-pub fn conv_forward(g: &ConvGeom, x: &[f32], w: &[f32], ep: &Epilogue, y: &mut [f32], ws: &mut Workspace) {
+pub fn conv_forward(
+    g: &ConvGeom,
+    x: &[f32],
+    w: &[f32],
+    ep: &Epilogue,
+    y: &mut [f32],
+    ws: &mut Workspace,
+) {
     let kd = g.kdim();
     check_len("input", x.len(), g.n * g.h * g.w * g.cin);
     check_len("weight", w.len(), kd * g.cout);
@@ -353,7 +428,17 @@ pub fn conv_forward(g: &ConvGeom, x: &[f32], w: &[f32], ep: &Epilogue, y: &mut [
         check_len("residual", r.len(), y.len());
     }
     if g.is_pointwise() {
-        gemm(g.rows(), g.cout, kd, Mat::rows(x, kd), Mat::rows(w, g.cout), y, g.cout, false, true);
+        gemm(
+            g.rows(),
+            g.cout,
+            kd,
+            Mat::rows(x, kd),
+            Mat::rows(w, g.cout),
+            y,
+            g.cout,
+            false,
+            true,
+        );
         y.par_chunks_mut(g.cout * 256)
             .enumerate()
             .for_each(|(i, t)| ep.apply(t, i * g.cout * 256, g.cout));
@@ -410,9 +495,29 @@ pub fn conv_backward(
         check_len("input grad", gx.len(), x.len());
     }
     if g.is_pointwise() {
-        gemm(kd, g.cout, g.rows(), Mat::trans(x, kd), Mat::rows(gy, g.cout), gw, g.cout, true, true);
+        gemm(
+            kd,
+            g.cout,
+            g.rows(),
+            Mat::trans(x, kd),
+            Mat::rows(gy, g.cout),
+            gw,
+            g.cout,
+            true,
+            true,
+        );
         if let Some(gx) = gx {
-            gemm(g.rows(), kd, g.cout, Mat::rows(gy, g.cout), Mat::trans(w, g.cout), gx, kd, false, true);
+            gemm(
+                g.rows(),
+                kd,
+                g.cout,
+                Mat::rows(gy, g.cout),
+                Mat::trans(w, g.cout),
+                gx,
+                kd,
+                false,
+                true,
+            );
         }
         return;
     }

@@ -19,11 +19,19 @@ pub struct Mat<'a> {
 impl<'a> Mat<'a> {
     /// A row-major matrix with leading dimension `ld`.
     pub fn rows(data: &'a [f32], ld: usize) -> Self {
-        Mat { data, rs: ld, cs: 1 }
+        Mat {
+            data,
+            rs: ld,
+            cs: 1,
+        }
     }
     /// The transpose of a row-major matrix with leading dimension `ld`.
     pub fn trans(data: &'a [f32], ld: usize) -> Self {
-        Mat { data, rs: 1, cs: ld }
+        Mat {
+            data,
+            rs: 1,
+            cs: ld,
+        }
     }
     fn check(&self, r: usize, c: usize) {
         if r > 0 && c > 0 {
@@ -37,7 +45,20 @@ impl<'a> Mat<'a> {
 /// All operands must be valid for the given shape and strides, and no one else may
 /// write the addressed part of C meanwhile.
 #[allow(clippy::too_many_arguments)]
-unsafe fn raw(m: usize, n: usize, k: usize, a: *const f32, a_rs: usize, a_cs: usize, b: *const f32, b_rs: usize, b_cs: usize, c: *mut f32, ldc: usize, accumulate: bool) {
+unsafe fn raw(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: *const f32,
+    a_rs: usize,
+    a_cs: usize,
+    b: *const f32,
+    b_rs: usize,
+    b_cs: usize,
+    c: *mut f32,
+    ldc: usize,
+    accumulate: bool,
+) {
     #[cfg(target_arch = "x86_64")]
     if b_cs == 1 && backend() == Backend::Native {
         // SAFETY: AVX-512F checked by `backend`; forwarded contract.
@@ -104,13 +125,26 @@ unsafe impl<T> Sync for SendPtr<T> {}
 /// `accumulate`. `parallel` splits the work over the rayon pool (for calls that are
 /// not already inside a parallel region).
 #[allow(clippy::too_many_arguments)]
-pub fn gemm(m: usize, n: usize, k: usize, a: Mat, b: Mat, c: &mut [f32], ldc: usize, accumulate: bool, parallel: bool) {
+pub fn gemm(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Mat,
+    b: Mat,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+    parallel: bool,
+) {
     if m == 0 || n == 0 {
         return;
     }
     a.check(m, k);
     b.check(k, n);
-    assert!(ldc >= n && c.len() >= (m - 1) * ldc + n, "gemm output out of bounds");
+    assert!(
+        ldc >= n && c.len() >= (m - 1) * ldc + n,
+        "gemm output out of bounds"
+    );
     if k == 0 {
         if !accumulate {
             for i in 0..m {
@@ -120,10 +154,18 @@ pub fn gemm(m: usize, n: usize, k: usize, a: Mat, b: Mat, c: &mut [f32], ldc: us
         return;
     }
     let t = super::par::threads();
-    let (ap, bp, cp) = (SendPtr(a.data.as_ptr()), SendPtr(b.data.as_ptr()), SendPtr(c.as_mut_ptr()));
+    let (ap, bp, cp) = (
+        SendPtr(a.data.as_ptr()),
+        SendPtr(b.data.as_ptr()),
+        SendPtr(c.as_mut_ptr()),
+    );
     if !parallel || t == 1 || m * n * k < 1 << 18 {
         // SAFETY: bounds checked above; we hold C exclusively.
-        unsafe { raw(m, n, k, ap.0, a.rs, a.cs, bp.0, b.rs, b.cs, cp.0, ldc, accumulate) };
+        unsafe {
+            raw(
+                m, n, k, ap.0, a.rs, a.cs, bp.0, b.rs, b.cs, cp.0, ldc, accumulate,
+            )
+        };
         return;
     }
     let split_rows = m >= n || n < 32;
@@ -135,7 +177,22 @@ pub fn gemm(m: usize, n: usize, k: usize, a: Mat, b: Mat, c: &mut [f32], ldc: us
                     let (r0, r1) = (m * i / t, m * (i + 1) / t);
                     if r1 > r0 {
                         // SAFETY: rows r0..r1 of C belong to this task only; A is read.
-                        unsafe { raw(r1 - r0, n, k, ap.0.add(r0 * a.rs), a.rs, a.cs, bp.0, b.rs, b.cs, cp.0.add(r0 * ldc), ldc, accumulate) };
+                        unsafe {
+                            raw(
+                                r1 - r0,
+                                n,
+                                k,
+                                ap.0.add(r0 * a.rs),
+                                a.rs,
+                                a.cs,
+                                bp.0,
+                                b.rs,
+                                b.cs,
+                                cp.0.add(r0 * ldc),
+                                ldc,
+                                accumulate,
+                            )
+                        };
                     }
                 } else {
                     let blocks = n.div_ceil(16);
@@ -143,7 +200,22 @@ pub fn gemm(m: usize, n: usize, k: usize, a: Mat, b: Mat, c: &mut [f32], ldc: us
                     let c1 = ((blocks * (i + 1) / t) * 16).min(n);
                     if c1 > c0 {
                         // SAFETY: columns c0..c1 of C belong to this task only.
-                        unsafe { raw(m, c1 - c0, k, ap.0, a.rs, a.cs, bp.0.add(c0 * b.cs), b.rs, b.cs, cp.0.add(c0), ldc, accumulate) };
+                        unsafe {
+                            raw(
+                                m,
+                                c1 - c0,
+                                k,
+                                ap.0,
+                                a.rs,
+                                a.cs,
+                                bp.0.add(c0 * b.cs),
+                                b.rs,
+                                b.cs,
+                                cp.0.add(c0),
+                                ldc,
+                                accumulate,
+                            )
+                        };
                     }
                 }
             });
@@ -159,25 +231,46 @@ mod tests {
         let mut c = vec![0f64; m * n];
         for i in 0..m {
             for j in 0..n {
-                c[i * n + j] = (0..k).map(|p| a.data[i * a.rs + p * a.cs] as f64 * b.data[p * b.rs + j * b.cs] as f64).sum();
+                c[i * n + j] = (0..k)
+                    .map(|p| {
+                        a.data[i * a.rs + p * a.cs] as f64 * b.data[p * b.rs + j * b.cs] as f64
+                    })
+                    .sum();
             }
         }
         c
     }
 
     fn vals(len: usize, seed: usize) -> Vec<f32> {
-        (0..len).map(|i| (((i * 7919 + seed * 104729) % 1009) as f32 / 504.5) - 1.0).collect()
+        (0..len)
+            .map(|i| (((i * 7919 + seed * 104729) % 1009) as f32 / 504.5) - 1.0)
+            .collect()
     }
 
     /// Both backends (where the CPU allows) on odd shapes, both transposes, tails.
     #[test]
     fn backends_match_naive() {
-        for &(m, n, k) in &[(1, 1, 1), (7, 13, 5), (6, 64, 128), (13, 70, 300), (50, 17, 129), (3, 3, 144)] {
+        for &(m, n, k) in &[
+            (1, 1, 1),
+            (7, 13, 5),
+            (6, 64, 128),
+            (13, 70, 300),
+            (50, 17, 129),
+            (3, 3, 144),
+        ] {
             let a = vals(m * k, 1);
             let b = vals(k * n, 2);
             for (ta, tb) in [(false, false), (true, false), (false, true)] {
-                let am = if ta { Mat::trans(&a, m) } else { Mat::rows(&a, k) };
-                let bm = if tb { Mat::trans(&b, k) } else { Mat::rows(&b, n) };
+                let am = if ta {
+                    Mat::trans(&a, m)
+                } else {
+                    Mat::rows(&a, k)
+                };
+                let bm = if tb {
+                    Mat::trans(&b, k)
+                } else {
+                    Mat::rows(&b, n)
+                };
                 let want = naive(m, n, k, am, bm);
                 let scale = want.iter().fold(1e-9f64, |s, v| s.max(v.abs()));
                 let mut backends = vec![Backend::Crate];
@@ -190,13 +283,32 @@ mod tests {
                         // SAFETY: shapes and strides match the buffers.
                         unsafe {
                             match be {
-                                Backend::Native if bm.cs == 1 => super::super::ukernel::gemm(m, n, k, am.data.as_ptr(), am.rs, am.cs, bm.data.as_ptr(), bm.rs, c.as_mut_ptr(), n, acc),
+                                Backend::Native if bm.cs == 1 => super::super::ukernel::gemm(
+                                    m,
+                                    n,
+                                    k,
+                                    am.data.as_ptr(),
+                                    am.rs,
+                                    am.cs,
+                                    bm.data.as_ptr(),
+                                    bm.rs,
+                                    c.as_mut_ptr(),
+                                    n,
+                                    acc,
+                                ),
                                 _ => gemm(m, n, k, am, bm, &mut c, n, acc, true),
                             }
                         }
                         let off = if acc { 0.5 } else { 0.0 };
-                        let err = c.iter().zip(&want).fold(0f64, |e, (x, y)| e.max((*x as f64 - off - y).abs())) / scale;
-                        assert!(err < 1e-5, "{be:?} m{m} n{n} k{k} ta{ta} tb{tb} acc{acc}: {err:e}");
+                        let err = c
+                            .iter()
+                            .zip(&want)
+                            .fold(0f64, |e, (x, y)| e.max((*x as f64 - off - y).abs()))
+                            / scale;
+                        assert!(
+                            err < 1e-5,
+                            "{be:?} m{m} n{n} k{k} ta{ta} tb{tb} acc{acc}: {err:e}"
+                        );
                     }
                 }
             }

@@ -14,7 +14,18 @@ pub fn pool_out(len: usize, k: usize, stride: usize, pad: usize) -> Option<usize
 /// Max pooling of NHWC `x` (n, h, w, c) into `y` (n, ho, wo, c). When `idx` is given it
 /// receives, per output, the flat index of the chosen input within its image.
 #[allow(clippy::too_many_arguments)]
-pub fn maxpool_forward(x: &[f32], n: usize, h: usize, w: usize, c: usize, k: usize, stride: usize, pad: usize, y: &mut [f32], idx: Option<&mut [u32]>) {
+pub fn maxpool_forward(
+    x: &[f32],
+    n: usize,
+    h: usize,
+    w: usize,
+    c: usize,
+    k: usize,
+    stride: usize,
+    pad: usize,
+    y: &mut [f32],
+    idx: Option<&mut [u32]>,
+) {
     let ho = pool_out(h, k, stride, pad).expect("pool window larger than input");
     let wo = pool_out(w, k, stride, pad).expect("pool window larger than input");
     assert_eq!(x.len(), n * h * w * c);
@@ -70,7 +81,10 @@ pub fn maxpool_forward(x: &[f32], n: usize, h: usize, w: usize, c: usize, k: usi
             .zip(idx.par_chunks_mut(per_out))
             .enumerate()
             .for_each(|(b, (yi, ii))| one(b, yi, Some(ii))),
-        None => y.par_chunks_mut(per_out).enumerate().for_each(|(b, yi)| one(b, yi, None)),
+        None => y
+            .par_chunks_mut(per_out)
+            .enumerate()
+            .for_each(|(b, yi)| one(b, yi, None)),
     }
 }
 
@@ -80,12 +94,14 @@ pub fn maxpool_backward(gy: &[f32], idx: &[u32], n: usize, in_per_image: usize, 
     assert_eq!(gy.len(), idx.len());
     assert_eq!(gx.len(), n * in_per_image);
     let out_per = gy.len() / n.max(1);
-    gx.par_chunks_mut(in_per_image).enumerate().for_each(|(b, gxi)| {
-        gxi.fill(0.0);
-        let g = &gy[b * out_per..(b + 1) * out_per];
-        let ii = &idx[b * out_per..(b + 1) * out_per];
-        for (&g, &i) in g.iter().zip(ii) {
-            gxi[i as usize] += g;
-        }
-    });
+    gx.par_chunks_mut(in_per_image)
+        .enumerate()
+        .for_each(|(b, gxi)| {
+            gxi.fill(0.0);
+            let g = &gy[b * out_per..(b + 1) * out_per];
+            let ii = &idx[b * out_per..(b + 1) * out_per];
+            for (&g, &i) in g.iter().zip(ii) {
+                gxi[i as usize] += g;
+            }
+        });
 }

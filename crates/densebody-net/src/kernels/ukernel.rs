@@ -35,7 +35,19 @@ pub fn available() -> bool {
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx512f")]
-pub unsafe fn gemm(m: usize, n: usize, k: usize, a: *const f32, a_rs: usize, a_cs: usize, b: *const f32, ldb: usize, c: *mut f32, ldc: usize, accumulate: bool) {
+pub unsafe fn gemm(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: *const f32,
+    a_rs: usize,
+    a_cs: usize,
+    b: *const f32,
+    ldb: usize,
+    c: *mut f32,
+    ldc: usize,
+    accumulate: bool,
+) {
     let mut k0 = 0;
     while k0 < k {
         let kc = KC.min(k - k0);
@@ -77,10 +89,35 @@ pub unsafe fn gemm(m: usize, n: usize, k: usize, a: *const f32, a_rs: usize, a_c
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx512f")]
-unsafe fn rows<const NV: usize>(r: usize, kc: usize, a: *const f32, a_rs: usize, a_cs: usize, b: *const f32, ldb: usize, c: *mut f32, ldc: usize, acc: bool, mask: u16) {
+unsafe fn rows<const NV: usize>(
+    r: usize,
+    kc: usize,
+    a: *const f32,
+    a_rs: usize,
+    a_cs: usize,
+    b: *const f32,
+    ldb: usize,
+    c: *mut f32,
+    ldc: usize,
+    acc: bool,
+    mask: u16,
+) {
     for i in 0..r {
         // SAFETY: row i of the tile.
-        unsafe { tile::<1, NV>(kc, a.add(i * a_rs), a_rs, a_cs, b, ldb, c.add(i * ldc), ldc, acc, mask) };
+        unsafe {
+            tile::<1, NV>(
+                kc,
+                a.add(i * a_rs),
+                a_rs,
+                a_cs,
+                b,
+                ldb,
+                c.add(i * ldc),
+                ldc,
+                acc,
+                mask,
+            )
+        };
     }
 }
 
@@ -88,7 +125,18 @@ unsafe fn rows<const NV: usize>(r: usize, kc: usize, a: *const f32, a_rs: usize,
 #[allow(clippy::too_many_arguments)]
 #[inline]
 #[target_feature(enable = "avx512f")]
-unsafe fn tile<const R: usize, const NV: usize>(kc: usize, a: *const f32, a_rs: usize, a_cs: usize, b: *const f32, ldb: usize, c: *mut f32, ldc: usize, acc: bool, mask: u16) {
+unsafe fn tile<const R: usize, const NV: usize>(
+    kc: usize,
+    a: *const f32,
+    a_rs: usize,
+    a_cs: usize,
+    b: *const f32,
+    ldb: usize,
+    c: *mut f32,
+    ldc: usize,
+    acc: bool,
+    mask: u16,
+) {
     let mut cr = [[_mm512_setzero_ps(); NV]; R];
     for p in 0..kc {
         // SAFETY: p < kc rows of the B panel and A block.
@@ -96,7 +144,11 @@ unsafe fn tile<const R: usize, const NV: usize>(kc: usize, a: *const f32, a_rs: 
             let bp = b.add(p * ldb);
             let mut bv = [_mm512_setzero_ps(); NV];
             for (v, x) in bv.iter_mut().enumerate() {
-                *x = if v + 1 == NV { _mm512_maskz_loadu_ps(mask, bp.add(16 * v)) } else { _mm512_loadu_ps(bp.add(16 * v)) };
+                *x = if v + 1 == NV {
+                    _mm512_maskz_loadu_ps(mask, bp.add(16 * v))
+                } else {
+                    _mm512_loadu_ps(bp.add(16 * v))
+                };
             }
             let ap = a.add(p * a_cs);
             for (i, row) in cr.iter_mut().enumerate() {
@@ -113,7 +165,11 @@ unsafe fn tile<const R: usize, const NV: usize>(kc: usize, a: *const f32, a_rs: 
             unsafe {
                 let p = c.add(i * ldc + 16 * v);
                 let m = if v + 1 == NV { mask } else { 0xFFFF };
-                let val = if acc { _mm512_add_ps(*x, _mm512_maskz_loadu_ps(m, p)) } else { *x };
+                let val = if acc {
+                    _mm512_add_ps(*x, _mm512_maskz_loadu_ps(m, p))
+                } else {
+                    *x
+                };
                 _mm512_mask_storeu_ps(p, m, val);
             }
         }

@@ -18,7 +18,15 @@ pub fn nearest_forward(x: &[f32], n: usize, h: usize, w: usize, c: usize, s: usi
 }
 
 /// Backward of nearest upsampling: each input pixel sums its `s x s` block.
-pub fn nearest_backward(gy: &[f32], n: usize, h: usize, w: usize, c: usize, s: usize, gx: &mut [f32]) {
+pub fn nearest_backward(
+    gy: &[f32],
+    n: usize,
+    h: usize,
+    w: usize,
+    c: usize,
+    s: usize,
+    gx: &mut [f32],
+) {
     assert_eq!(gx.len(), n * h * w * c);
     assert_eq!(gy.len(), n * h * s * w * s * c);
     let wo = w * s;
@@ -29,7 +37,9 @@ pub fn nearest_backward(gy: &[f32], n: usize, h: usize, w: usize, c: usize, s: u
             let src = &gy[(b * h * s + ih * s + dy) * wo * c..][..wo * c];
             for ow in 0..wo {
                 let d = &mut row[(ow / s) * c..(ow / s + 1) * c];
-                d.iter_mut().zip(&src[ow * c..(ow + 1) * c]).for_each(|(d, v)| *d += v);
+                d.iter_mut()
+                    .zip(&src[ow * c..(ow + 1) * c])
+                    .for_each(|(d, v)| *d += v);
             }
         }
     });
@@ -46,7 +56,16 @@ fn taps(o: usize, in_len: usize, out_len: usize) -> (usize, usize, f32) {
 
 /// Bilinear resize of (n, h, w, c) to (n, ho, wo, c).
 #[allow(clippy::too_many_arguments)]
-pub fn bilinear_forward(x: &[f32], n: usize, h: usize, w: usize, c: usize, ho: usize, wo: usize, y: &mut [f32]) {
+pub fn bilinear_forward(
+    x: &[f32],
+    n: usize,
+    h: usize,
+    w: usize,
+    c: usize,
+    ho: usize,
+    wo: usize,
+    y: &mut [f32],
+) {
     assert_eq!(x.len(), n * h * w * c);
     assert_eq!(y.len(), n * ho * wo * c);
     let tw: Vec<_> = (0..wo).map(|o| taps(o, w, wo)).collect();
@@ -68,25 +87,36 @@ pub fn bilinear_forward(x: &[f32], n: usize, h: usize, w: usize, c: usize, ho: u
 
 /// Backward of [`bilinear_forward`]: the adjoint linear map (gx overwritten).
 #[allow(clippy::too_many_arguments)]
-pub fn bilinear_backward(gy: &[f32], n: usize, h: usize, w: usize, c: usize, ho: usize, wo: usize, gx: &mut [f32]) {
+pub fn bilinear_backward(
+    gy: &[f32],
+    n: usize,
+    h: usize,
+    w: usize,
+    c: usize,
+    ho: usize,
+    wo: usize,
+    gx: &mut [f32],
+) {
     assert_eq!(gx.len(), n * h * w * c);
     assert_eq!(gy.len(), n * ho * wo * c);
     let tw: Vec<_> = (0..wo).map(|o| taps(o, w, wo)).collect();
     // Images are independent; within one the taps overlap, so it runs serially.
-    gx.par_chunks_mut(h * w * c).enumerate().for_each(|(b, gi)| {
-        gi.fill(0.0);
-        for oh in 0..ho {
-            let (y0, y1, ly) = taps(oh, h, ho);
-            let g = &gy[(b * ho + oh) * wo * c..][..wo * c];
-            for (ow, &(x0, x1, lx)) in tw.iter().enumerate() {
-                for ch in 0..c {
-                    let v = g[ow * c + ch];
-                    gi[(y0 * w + x0) * c + ch] += v * (1.0 - ly) * (1.0 - lx);
-                    gi[(y0 * w + x1) * c + ch] += v * (1.0 - ly) * lx;
-                    gi[(y1 * w + x0) * c + ch] += v * ly * (1.0 - lx);
-                    gi[(y1 * w + x1) * c + ch] += v * ly * lx;
+    gx.par_chunks_mut(h * w * c)
+        .enumerate()
+        .for_each(|(b, gi)| {
+            gi.fill(0.0);
+            for oh in 0..ho {
+                let (y0, y1, ly) = taps(oh, h, ho);
+                let g = &gy[(b * ho + oh) * wo * c..][..wo * c];
+                for (ow, &(x0, x1, lx)) in tw.iter().enumerate() {
+                    for ch in 0..c {
+                        let v = g[ow * c + ch];
+                        gi[(y0 * w + x0) * c + ch] += v * (1.0 - ly) * (1.0 - lx);
+                        gi[(y0 * w + x1) * c + ch] += v * (1.0 - ly) * lx;
+                        gi[(y1 * w + x0) * c + ch] += v * ly * (1.0 - lx);
+                        gi[(y1 * w + x1) * c + ch] += v * ly * lx;
+                    }
                 }
             }
-        }
-    });
+        });
 }

@@ -25,7 +25,12 @@ pub struct BasicBlock {
 
 impl BasicBlock {
     pub fn new(cin: usize, cout: usize, stride: usize, rng: &mut impl Rng) -> Self {
-        let down = (stride != 1 || cin != cout).then(|| (Conv2d::new(cin, cout, 1, stride, 0, 1, false, rng), BatchNorm2d::new(cout, false)));
+        let down = (stride != 1 || cin != cout).then(|| {
+            (
+                Conv2d::new(cin, cout, 1, stride, 0, 1, false, rng),
+                BatchNorm2d::new(cout, false),
+            )
+        });
         BasicBlock {
             conv1: Conv2d::new(cin, cout, 3, stride, 1, 1, false, rng),
             bn1: BatchNorm2d::new(cout, true),
@@ -65,7 +70,13 @@ impl BasicBlock {
     }
 
     /// Backward; `x` is the input of the last forward, `gx` receives its gradient.
-    pub fn backward(&mut self, x: &Tensor, gy: &Tensor, gx: &mut Tensor, ws: &mut Workspace) -> Result<(), NetError> {
+    pub fn backward(
+        &mut self,
+        x: &Tensor,
+        gy: &Tensor,
+        gx: &mut Tensor,
+        ws: &mut Workspace,
+    ) -> Result<(), NetError> {
         if gy.shape() != self.out.shape() {
             return Err(NetError::Shape("block gradient has the wrong shape".into()));
         }
@@ -73,10 +84,19 @@ impl BasicBlock {
         self.g_sum.resize(n, h, w, c);
         // Through the final ReLU.
         self.g_sum.data.copy_from_slice(&gy.data);
-        par::zip_inplace(&mut self.g_sum.data, &self.out.data, |g, y| if y > 0.0 { g } else { 0.0 });
-        self.bn2.backward(&self.conv2.out, &self.g_sum, &mut self.g_a)?;
-        self.conv2.backward(&self.bn1.out, &self.g_a, Some(&mut self.g_b), ws)?;
-        self.bn1.backward(&self.conv1.out, &self.g_b, &mut self.g_c)?;
+        par::zip_inplace(&mut self.g_sum.data, &self.out.data, |g, y| {
+            if y > 0.0 {
+                g
+            } else {
+                0.0
+            }
+        });
+        self.bn2
+            .backward(&self.conv2.out, &self.g_sum, &mut self.g_a)?;
+        self.conv2
+            .backward(&self.bn1.out, &self.g_a, Some(&mut self.g_b), ws)?;
+        self.bn1
+            .backward(&self.conv1.out, &self.g_b, &mut self.g_c)?;
         self.conv1.backward(x, &self.g_c, Some(gx), ws)?;
         match self.down.as_mut() {
             Some((dc, db)) => {

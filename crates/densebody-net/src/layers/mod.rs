@@ -54,7 +54,16 @@ impl Conv2d {
     /// as torchvision does for BN-followed convs, or PyTorch's default uniform bound
     /// `1/sqrt(fan_in)` when it has a bias (the output head).
     #[allow(clippy::too_many_arguments)]
-    pub fn new(cin: usize, cout: usize, k: usize, stride: usize, pad: usize, up: usize, bias: bool, rng: &mut impl Rng) -> Self {
+    pub fn new(
+        cin: usize,
+        cout: usize,
+        k: usize,
+        stride: usize,
+        pad: usize,
+        up: usize,
+        bias: bool,
+        rng: &mut impl Rng,
+    ) -> Self {
         let n = k * k * cin * cout;
         let (weight, b) = if bias {
             let bound = 1.0 / ((cin * k * k) as f32).sqrt();
@@ -67,39 +76,87 @@ impl Conv2d {
             let d = Normal::new(0.0, std).expect("valid std");
             ((0..n).map(|_| d.sample(rng)).collect(), None)
         };
-        Conv2d { cin, cout, k, stride, pad, up, weight: Param::new(weight), bias: b, out: Tensor::default() }
+        Conv2d {
+            cin,
+            cout,
+            k,
+            stride,
+            pad,
+            up,
+            weight: Param::new(weight),
+            bias: b,
+            out: Tensor::default(),
+        }
     }
 
     /// The geometry for input `x`.
     pub fn geom(&self, x: &Tensor) -> Result<ConvGeom, NetError> {
         if x.c != self.cin {
-            return Err(NetError::Shape(format!("conv expects {} input channels, got {}", self.cin, x.c)));
+            return Err(NetError::Shape(format!(
+                "conv expects {} input channels, got {}",
+                self.cin, x.c
+            )));
         }
-        ConvGeom::new(x.n, x.h, x.w, self.cin, self.cout, self.k, self.stride, self.pad, self.up)
-            .ok_or_else(|| NetError::Shape(format!("{}x{} input is too small for a {}x{} kernel", x.h, x.w, self.k, self.k)))
+        ConvGeom::new(
+            x.n,
+            x.h,
+            x.w,
+            self.cin,
+            self.cout,
+            self.k,
+            self.stride,
+            self.pad,
+            self.up,
+        )
+        .ok_or_else(|| {
+            NetError::Shape(format!(
+                "{}x{} input is too small for a {}x{} kernel",
+                x.h, x.w, self.k, self.k
+            ))
+        })
     }
 
     /// `self.out = conv(x) (+ bias)`.
     pub fn forward(&mut self, x: &Tensor, ws: &mut Workspace) -> Result<(), NetError> {
         let g = self.geom(x)?;
         self.out.resize(g.n, g.ho, g.wo, g.cout);
-        let ep = Epilogue { bias: self.bias.as_ref().map(|b| b.data.as_slice()), ..Default::default() };
+        let ep = Epilogue {
+            bias: self.bias.as_ref().map(|b| b.data.as_slice()),
+            ..Default::default()
+        };
         conv::conv_forward(&g, &x.data, &self.weight.data, &ep, &mut self.out.data, ws);
         Ok(())
     }
 
     /// Accumulates weight (and bias) gradients; writes the input gradient if asked.
-    pub fn backward(&mut self, x: &Tensor, gy: &Tensor, gx: Option<&mut Tensor>, ws: &mut Workspace) -> Result<(), NetError> {
+    pub fn backward(
+        &mut self,
+        x: &Tensor,
+        gy: &Tensor,
+        gx: Option<&mut Tensor>,
+        ws: &mut Workspace,
+    ) -> Result<(), NetError> {
         let g = self.geom(x)?;
         if gy.shape() != (g.n, g.ho, g.wo, g.cout) {
-            return Err(NetError::Shape("conv output gradient has the wrong shape".into()));
+            return Err(NetError::Shape(
+                "conv output gradient has the wrong shape".into(),
+            ));
         }
         let gx = gx.map(|t| {
             t.resize(x.n, x.h, x.w, x.c);
             t.data.as_mut_slice()
         });
         let gb = self.bias.as_mut().map(|b| b.grad.as_mut_slice());
-        conv::conv_backward(&g, &x.data, &self.weight.data, &gy.data, &mut self.weight.grad, gb, gx, ws);
+        conv::conv_backward(
+            &g,
+            &x.data,
+            &self.weight.data,
+            &gy.data,
+            &mut self.weight.grad,
+            gb,
+            gx,
+            ws,
+        );
         Ok(())
     }
 
@@ -116,7 +173,11 @@ impl Conv2d {
     /// Sets the weights from PyTorch's OIHW order.
     pub fn set_weight_oihw(&mut self, w: &[f32]) -> Result<(), NetError> {
         if w.len() != self.weight.data.len() {
-            return Err(NetError::Shape(format!("conv weight needs {} values, got {}", self.weight.data.len(), w.len())));
+            return Err(NetError::Shape(format!(
+                "conv weight needs {} values, got {}",
+                self.weight.data.len(),
+                w.len()
+            )));
         }
         let (co, ci, k) = (self.cout, self.cin, self.k);
         for o in 0..co {
@@ -190,15 +251,28 @@ impl BatchNorm2d {
     /// Training forward (batch statistics; updates the running statistics).
     pub fn forward_train(&mut self, x: &Tensor) -> Result<(), NetError> {
         if x.c != self.channels() {
-            return Err(NetError::Shape(format!("batch norm expects {} channels, got {}", self.channels(), x.c)));
+            return Err(NetError::Shape(format!(
+                "batch norm expects {} channels, got {}",
+                self.channels(),
+                x.c
+            )));
         }
         self.out.resize(x.n, x.h, x.w, x.c);
-        let (mean, invstd, var) = bn::bn_train_forward(&x.data, &mut self.out.data, &self.gamma.data, &self.beta.data, self.eps, self.relu);
+        let (mean, invstd, var) = bn::bn_train_forward(
+            &x.data,
+            &mut self.out.data,
+            &self.gamma.data,
+            &self.beta.data,
+            self.eps,
+            self.relu,
+        );
         let m = (x.n * x.h * x.w) as f32;
         let unbias = if m > 1.0 { m / (m - 1.0) } else { 1.0 };
         for c in 0..mean.len() {
-            self.running_mean[c] = (1.0 - self.momentum) * self.running_mean[c] + self.momentum * mean[c];
-            self.running_var[c] = (1.0 - self.momentum) * self.running_var[c] + self.momentum * var[c] * unbias;
+            self.running_mean[c] =
+                (1.0 - self.momentum) * self.running_mean[c] + self.momentum * mean[c];
+            self.running_var[c] =
+                (1.0 - self.momentum) * self.running_var[c] + self.momentum * var[c] * unbias;
         }
         self.num_batches_tracked += 1;
         self.mean = mean;
@@ -209,7 +283,9 @@ impl BatchNorm2d {
     /// Backward of the last `forward_train`; `x` is the input it was given.
     pub fn backward(&mut self, x: &Tensor, gy: &Tensor, gx: &mut Tensor) -> Result<(), NetError> {
         if gy.shape() != x.shape() || self.out.shape() != x.shape() || self.mean.len() != x.c {
-            return Err(NetError::Shape("batch norm backward without a matching forward".into()));
+            return Err(NetError::Shape(
+                "batch norm backward without a matching forward".into(),
+            ));
         }
         gx.resize(x.n, x.h, x.w, x.c);
         bn::bn_train_backward(
@@ -265,13 +341,24 @@ pub struct MaxPool2d {
 
 impl MaxPool2d {
     pub fn new(k: usize, stride: usize, pad: usize) -> Self {
-        MaxPool2d { k, stride, pad, out: Tensor::default(), idx: vec![] }
+        MaxPool2d {
+            k,
+            stride,
+            pad,
+            out: Tensor::default(),
+            idx: vec![],
+        }
     }
 
     pub fn out_size(&self, h: usize, w: usize) -> Result<(usize, usize), NetError> {
-        match (pool::pool_out(h, self.k, self.stride, self.pad), pool::pool_out(w, self.k, self.stride, self.pad)) {
+        match (
+            pool::pool_out(h, self.k, self.stride, self.pad),
+            pool::pool_out(w, self.k, self.stride, self.pad),
+        ) {
             (Some(a), Some(b)) => Ok((a, b)),
-            _ => Err(NetError::Shape(format!("{h}x{w} input is too small for max pooling"))),
+            _ => Err(NetError::Shape(format!(
+                "{h}x{w} input is too small for max pooling"
+            ))),
         }
     }
 
@@ -279,13 +366,26 @@ impl MaxPool2d {
         let (ho, wo) = self.out_size(x.h, x.w)?;
         self.out.resize(x.n, ho, wo, x.c);
         self.idx.resize(self.out.len(), 0);
-        pool::maxpool_forward(&x.data, x.n, x.h, x.w, x.c, self.k, self.stride, self.pad, &mut self.out.data, Some(&mut self.idx));
+        pool::maxpool_forward(
+            &x.data,
+            x.n,
+            x.h,
+            x.w,
+            x.c,
+            self.k,
+            self.stride,
+            self.pad,
+            &mut self.out.data,
+            Some(&mut self.idx),
+        );
         Ok(())
     }
 
     pub fn backward(&self, x: &Tensor, gy: &Tensor, gx: &mut Tensor) -> Result<(), NetError> {
         if gy.shape() != self.out.shape() || self.idx.len() != gy.len() {
-            return Err(NetError::Shape("max-pool backward without a matching forward".into()));
+            return Err(NetError::Shape(
+                "max-pool backward without a matching forward".into(),
+            ));
         }
         gx.resize(x.n, x.h, x.w, x.c);
         pool::maxpool_backward(&gy.data, &self.idx, x.n, x.h * x.w * x.c, &mut gx.data);
@@ -311,15 +411,29 @@ pub struct Upsample {
 
 impl Upsample {
     pub fn new(mode: UpsampleMode, factor: usize) -> Self {
-        Upsample { mode, factor, out: Tensor::default() }
+        Upsample {
+            mode,
+            factor,
+            out: Tensor::default(),
+        }
     }
 
     pub fn forward(&mut self, x: &Tensor) -> Result<(), NetError> {
         let (ho, wo) = (x.h * self.factor, x.w * self.factor);
         self.out.resize(x.n, ho, wo, x.c);
         match self.mode {
-            UpsampleMode::Nearest => upsample::nearest_forward(&x.data, x.n, x.h, x.w, x.c, self.factor, &mut self.out.data),
-            UpsampleMode::Bilinear => upsample::bilinear_forward(&x.data, x.n, x.h, x.w, x.c, ho, wo, &mut self.out.data),
+            UpsampleMode::Nearest => upsample::nearest_forward(
+                &x.data,
+                x.n,
+                x.h,
+                x.w,
+                x.c,
+                self.factor,
+                &mut self.out.data,
+            ),
+            UpsampleMode::Bilinear => {
+                upsample::bilinear_forward(&x.data, x.n, x.h, x.w, x.c, ho, wo, &mut self.out.data)
+            }
         }
         Ok(())
     }
@@ -327,12 +441,18 @@ impl Upsample {
     pub fn backward(&self, x: &Tensor, gy: &Tensor, gx: &mut Tensor) -> Result<(), NetError> {
         let (ho, wo) = (x.h * self.factor, x.w * self.factor);
         if gy.shape() != (x.n, ho, wo, x.c) {
-            return Err(NetError::Shape("upsample gradient has the wrong shape".into()));
+            return Err(NetError::Shape(
+                "upsample gradient has the wrong shape".into(),
+            ));
         }
         gx.resize(x.n, x.h, x.w, x.c);
         match self.mode {
-            UpsampleMode::Nearest => upsample::nearest_backward(&gy.data, x.n, x.h, x.w, x.c, self.factor, &mut gx.data),
-            UpsampleMode::Bilinear => upsample::bilinear_backward(&gy.data, x.n, x.h, x.w, x.c, ho, wo, &mut gx.data),
+            UpsampleMode::Nearest => {
+                upsample::nearest_backward(&gy.data, x.n, x.h, x.w, x.c, self.factor, &mut gx.data)
+            }
+            UpsampleMode::Bilinear => {
+                upsample::bilinear_backward(&gy.data, x.n, x.h, x.w, x.c, ho, wo, &mut gx.data)
+            }
         }
         Ok(())
     }
