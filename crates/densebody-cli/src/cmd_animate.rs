@@ -38,31 +38,55 @@ pub struct Args {
 fn classify(e: ExportError) -> anyhow::Error {
     use densebody_body::BodyError;
     match e {
-        ExportError::Invalid { .. } | ExportError::Io { .. } | ExportError::Body(BodyError::Invalid { .. }) | ExportError::Body(BodyError::Io { .. }) => bad_input(e),
+        ExportError::Invalid { .. }
+        | ExportError::Io { .. }
+        | ExportError::Body(BodyError::Invalid { .. })
+        | ExportError::Body(BodyError::Io { .. }) => bad_input(e),
         e => e.into(),
     }
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let ext = args.output.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let ext = args
+        .output
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
     if ext.as_deref() != Some("glb") {
         return Err(densebody_cli::CliError {
             code: densebody_cli::exit::USAGE,
-            message: format!("{}: the output of animate must be a .glb", args.output.display()),
+            message: format!(
+                "{}: the output of animate must be a .glb",
+                args.output.display()
+            ),
         }
         .into());
     }
     let spinner = ProgressBar::with_draw_target(
         None,
-        if std::io::stderr().is_terminal() { ProgressDrawTarget::stderr() } else { ProgressDrawTarget::hidden() },
+        if std::io::stderr().is_terminal() {
+            ProgressDrawTarget::stderr()
+        } else {
+            ProgressDrawTarget::hidden()
+        },
     );
-    spinner.set_style(ProgressStyle::with_template("{spinner} {msg} [{elapsed}]").unwrap_or_else(|_| ProgressStyle::default_spinner()));
+    spinner.set_style(
+        ProgressStyle::with_template("{spinner} {msg} [{elapsed}]")
+            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+    );
     spinner.set_message(format!("retargeting {}", args.bvh.display()));
     spinner.enable_steady_tick(std::time::Duration::from_millis(120));
-    let report = densebody_export::animate_glb(&args.avatar, &args.bvh, &args.output).map_err(classify);
+    let report =
+        densebody_export::animate_glb(&args.avatar, &args.bvh, &args.output).map_err(classify);
     spinner.finish_and_clear();
     let report = report?;
-    tracing::info!(frames = report.frames, fps = report.fps, mapped = report.mapped.len(), "wrote {}", args.output.display());
+    tracing::info!(
+        frames = report.frames,
+        fps = report.fps,
+        mapped = report.mapped.len(),
+        "wrote {}",
+        args.output.display()
+    );
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
