@@ -12,27 +12,6 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use std::time::Instant;
 
-/// Options of the experiment.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ExperimentOptions {
-    /// Random posed bodies per layout and resolution.
-    pub samples: usize,
-    /// Seed of the body sampler (the same bodies for every layout and resolution).
-    pub seed: u64,
-    /// Standard deviation of each axis-angle component per joint, radians.
-    pub pose_sigma: f32,
-}
-
-impl Default for ExperimentOptions {
-    fn default() -> Self {
-        ExperimentOptions {
-            samples: 20,
-            seed: 1,
-            pose_sigma: 0.3,
-        }
-    }
-}
-
 /// One result row.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ErrorRow {
