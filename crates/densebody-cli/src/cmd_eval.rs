@@ -37,6 +37,10 @@ pub struct Args {
     /// Skip the body-model fit (no "fitted" metrics).
     #[arg(long)]
     pub no_fit: bool,
+    /// Diagnostic: normalise with each image's own batch-norm statistics (training
+    /// mode, batch of one) instead of the running statistics.
+    #[arg(long, hide = true)]
+    pub bn_batch_stats: bool,
     /// Print the results as JSON on stdout.
     #[arg(long)]
     pub json: bool,
@@ -58,6 +62,9 @@ struct Report {
     /// Floors of the protocol itself: the ground-truth map re-sampled (surface), the
     /// joint regressor on the true vertices (MPJPE).
     floor: Metrics,
+    /// Network metrics per pose source ("procedural", "clip:NAME"): motion clips
+    /// of the test split are held out, so this shows how far poses generalise.
+    by_pose_source: std::collections::BTreeMap<String, (usize, Metrics)>,
     seconds: f64,
 }
 
@@ -98,7 +105,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let meta = densebody_net::checkpoint::read_metadata(&weights).map_err(bad_input)?;
     // A training checkpoint evaluates as well as exported weights.
-    let net = if meta.contains_key("train_state") {
+    let mut net = if meta.contains_key("train_state") {
         densebody_net::checkpoint::load_checkpoint(&weights)
             .map_err(bad_input)?
             .0
@@ -150,16 +157,44 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     {
         pb.set_style(style);
     }
+    let mut by_source: std::collections::BTreeMap<String, MeanMetrics> = Default::default();
     let (mut direct, mut fitted, mut floor) = (
         MeanMetrics::default(),
         MeanMetrics::default(),
         MeanMetrics::default(),
     );
+    let mut queue: std::collections::VecDeque<(Sample, Vec<f32>)> = Default::default();
     for i in 0..n {
-        let s = reader.get(i).map_err(bad_input)?;
-        let x = Tensor::from_vec(1, r, r, 3, net_image(&s, r)?)?;
-        let y = net.infer(&x)?;
-        let pred_v = map_vertices(&mapper, &y.data, &s)?;
+        if queue.is_empty() {
+            // Batch-statistics mode needs a training-sized batch (16) to mean anything.
+            let k = if args.bn_batch_stats {
+                16.min(n - i)
+            } else {
+                1
+            };
+            let samples = (i..i + k)
+                .map(|j| reader.get(j))
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(bad_input)?;
+            let mut data = Vec::with_capacity(k as usize * r * r * 3);
+            for s in &samples {
+                data.extend(net_image(s, r)?);
+            }
+            let x = Tensor::from_vec(k as usize, r, r, 3, data)?;
+            let y = if args.bn_batch_stats {
+                net.forward_train(&x)?.clone()
+            } else {
+                net.infer(&x)?
+            };
+            let per = r * r * 3;
+            for (b, s) in samples.into_iter().enumerate() {
+                queue.push_back((s, y.data[b * per..(b + 1) * per].to_vec()));
+            }
+        }
+        let Some((s, pred)) = queue.pop_front() else {
+            anyhow::bail!("internal error: no network output for sample {i}");
+        };
+        let pred_v = map_vertices(&mapper, &pred, &s)?;
         let pred_j = regressor.apply(&pred_v);
         let (gt_v, gt_j) = ground_truth(&model, &s)?;
         // The re-posed truth may differ from the stored joints by a constant offset only.
@@ -168,7 +203,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if drift > 1.0 {
             anyhow::bail!("{} sample {i}: re-posed ground truth joints differ from the stored ones by {drift:.1} mm", args.data.display());
         }
-        direct.add(metrics(&pred_v, &pred_j, &gt_v, &gt_j));
+        let m = metrics(&pred_v, &pred_j, &gt_v, &gt_j);
+        direct.add(m);
+        let source = s
+            .meta
+            .pose_source
+            .split('#')
+            .next()
+            .unwrap_or("")
+            .to_string();
+        by_source.entry(source).or_default().add(m);
         let floor_v = map_vertices(&mapper, &s.map, &s);
         let floor_v = match (floor_v, s.map_resolution == r) {
             (Ok(v), true) => v,
@@ -202,6 +246,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         mpjpe_mm: d.mpjpe_mm,
         pa_mpjpe_mm: d.pa_mpjpe_mm,
         fitted: (fitted.n > 0).then(|| fitted.mean()),
+        by_pose_source: by_source
+            .iter()
+            .map(|(k, m)| (k.clone(), (m.n, m.mean())))
+            .collect(),
         floor: floor.mean(),
         seconds: t0.elapsed().as_secs_f64(),
     };
@@ -228,6 +276,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         let f = report.floor;
         println!("{:<10} {:>17.1} {:>10.1} {:>12.1}   (ground-truth map / joint regressor on true vertices)", "floor", f.surface_error_mm, f.mpjpe_mm, f.pa_mpjpe_mm);
+        for (k, (n, m)) in &report.by_pose_source {
+            println!(
+                "  network, {k} ({n}): {:.1} / {:.1} / {:.1}",
+                m.surface_error_mm, m.mpjpe_mm, m.pa_mpjpe_mm
+            );
+        }
     }
     Ok(())
 }
