@@ -164,6 +164,7 @@ pub(crate) struct Scratch {
     m: Vec<f32>,
     touched: Vec<u16>,
     pc: Vec<Vector3<f32>>,
+    e: Vec<Vector3<f32>>,
 }
 
 impl Scratch {
@@ -173,6 +174,7 @@ impl Scratch {
             m: vec![0.0; nj],
             touched: Vec::with_capacity(nj),
             pc: Vec::with_capacity(16),
+            e: Vec::new(),
         }
     }
 }
@@ -215,7 +217,9 @@ pub(crate) fn pose_input(fm: &FitModel, set: &VertexSet, fr: &Frame, i: usize) -
 }
 
 /// Input-frame position of slot `i` and its 3 Jacobian rows, scaled by `sw`, written
-/// into `rows` (3 x n, row-major, zeroed by the caller).
+/// into `rows` (3 x nc, row-major, zeroed by the caller); parameter column `c` goes to
+/// local column `map[c]` (every column this vertex touches must be mapped).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn jacobian(
     fm: &FitModel,
     set: &VertexSet,
@@ -223,6 +227,7 @@ pub(crate) fn jacobian(
     i: usize,
     sw: f32,
     rows: &mut [f32],
+    map: &[u16],
     sc: &mut Scratch,
 ) -> Vector3<f32> {
     let n = rows.len() / 3;
@@ -240,7 +245,7 @@ pub(crate) fn jacobian(
     }
     let qv = fr.q * v;
     let y = qv + fr.t;
-    let mut put = |r: usize, col: usize, val: f32| rows[r * n + col] = val * sw;
+    let mut put = |r: usize, col: usize, val: f32| rows[r * n + map[col] as usize] = val * sw;
     for r in 0..3 {
         put(r, 0, qv[r]);
         put(r, 1 + r, 1.0);
@@ -270,15 +275,21 @@ pub(crate) fn jacobian(
         sc.m[a] = 0.0;
     }
     sc.touched.clear();
-    // Shape.
+    // Shape: the weighted sum of the per-joint terms first (contiguous, vectorises).
     let nj = fr.w.len();
-    let sd = &set.shape[i * set.k * 3..(i + 1) * set.k * 3];
-    for kk in 0..fr.k {
-        let mut d = mv * Vector3::new(sd[kk * 3], sd[kk * 3 + 1], sd[kk * 3 + 2]);
-        for &(c, w) in infl {
-            d += fr.e[c as usize * fr.k + kk] * w;
+    let k = fr.k;
+    sc.e.clear();
+    sc.e.resize(k, Vector3::zeros());
+    for &(c, w) in infl {
+        let ec = &fr.e[c as usize * k..(c as usize + 1) * k];
+        for (acc, e) in sc.e.iter_mut().zip(ec) {
+            *acc += e * w;
         }
-        let qd = fr.q * d;
+    }
+    let qm = fr.q * mv;
+    let sd = &set.shape[i * k * 3..(i + 1) * k * 3];
+    for kk in 0..k {
+        let qd = qm * Vector3::new(sd[kk * 3], sd[kk * 3 + 1], sd[kk * 3 + 2]) + fr.q * sc.e[kk];
         for r in 0..3 {
             put(r, 4 + 3 * nj + kk, qd[r]);
         }
@@ -338,7 +349,8 @@ mod tests {
         let mut worst = 0.0f64;
         for i in 0..set.verts.len() {
             let mut rows = vec![0.0f32; 3 * n];
-            jacobian(&fm, &set, &fr, i, 1.0, &mut rows, &mut sc);
+            let map: Vec<u16> = (0..n as u16).collect();
+            jacobian(&fm, &set, &fr, i, 1.0, &mut rows, &map, &mut sc);
             for col in 0..n {
                 let h = 1e-4;
                 let p = pose_input(&fm, &set, &Frame::new(&fm, &apply(&st, col, h, nj)), i);

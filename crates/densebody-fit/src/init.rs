@@ -17,11 +17,6 @@ pub(crate) struct Similarity {
 
 /// Rotation maximising tr(R^T M) (M = sum y x^T), optionally allowing a reflection.
 fn kabsch(m: &Matrix3<f64>, allow_reflection: bool) -> (Matrix3<f64>, f64) {
-    kabsch_info(m, allow_reflection).0
-}
-
-/// Kabsch plus whether the best orthogonal matrix is a reflection on non-planar data.
-fn kabsch_info(m: &Matrix3<f64>, allow_reflection: bool) -> ((Matrix3<f64>, f64), bool) {
     let svd = m.svd(true, true);
     let (u, vt) = (
         svd.u.unwrap_or_else(Matrix3::identity),
@@ -33,13 +28,11 @@ fn kabsch_info(m: &Matrix3<f64>, allow_reflection: bool) -> ((Matrix3<f64>, f64)
     }
     let sv = svd.singular_values;
     let trace = sv[0] + sv[1] + d[(2, 2)] * sv[2];
-    let (mx, mn) = (sv.max(), sv.min());
-    let mirrored = (u * vt).determinant() < 0.0 && mn > 1e-3 * mx;
-    ((u * d * vt, trace), mirrored)
+    (u * d * vt, trace)
 }
 
 /// Weighted Umeyama fit of `y ~ s R x + t`, with robust re-weighting rounds.
-/// `rotation`/`scale` fix R or s when given. Errors if the data is mirrored.
+/// `rotation`/`scale` fix R or s when given.
 pub(crate) fn similarity(
     x: &[Vector3<f64>],
     y: &[Vector3<f64>],
@@ -53,7 +46,7 @@ pub(crate) fn similarity(
         r: Matrix3::identity(),
         t: Vector3::zeros(),
     };
-    for round in 0..4 {
+    for _round in 0..4 {
         let ws: f64 = w.iter().sum();
         if ws <= 0.0 {
             return Err(FitError::Input("all vertex weights are zero".into()));
@@ -86,16 +79,10 @@ pub(crate) fn similarity(
         let (r, tr) = match rotation {
             Some(r) => (r, (r.transpose() * m).trace()),
             None => {
-                let ((r, tr), mirrored) = kabsch_info(&m, false);
-                if round == 0 {
-                    // Only a reflection aligns non-planar data: the input frame is left-handed.
-                    if mirrored {
-                        return Err(FitError::Input(
-                            "the targets are a mirror image of the model (left-handed input frame?): flip one axis".into(),
-                        ));
-                    }
-                }
-                (r, tr)
+                // No reflection test here: a posed body's depth correlation with the rest
+                // template is weak enough that the best orthogonal map of proper data can
+                // be a reflection. A mirrored input shows up as a large fit residual.
+                kabsch(&m, false)
             }
         };
         let s = scale.unwrap_or(tr / vx);
@@ -135,9 +122,20 @@ pub(crate) fn similarity(
     Ok(sim)
 }
 
-/// Per-joint rotations from dominant-vertex Procrustes, parents first. `targets` are
-/// in the model frame (the similarity undone), `w` per vertex (0 = unusable).
-/// Returns local rotations and a model-frame root offset to fold into t.
+/// Rotation taking direction `a` to direction `b` by the shortest arc.
+fn swing(a: &Vector3<f64>, b: &Vector3<f64>) -> Matrix3<f64> {
+    nalgebra::Rotation3::rotation_between(a, b)
+        .map(|r| r.into_inner())
+        .unwrap_or_else(Matrix3::identity)
+}
+
+/// Per-joint rotations from Procrustes, parents first. `targets` are in the model
+/// frame (the similarity undone), `w` per vertex (0 = unusable). Returns local
+/// rotations and a model-frame root offset to fold into t.
+///
+/// Each joint's point set: its most rigidly attached vertices and the estimated
+/// head positions of its direct children (rigid in its frame). Head estimates come
+/// from each joint's own rigid fit; joints without vertices take theirs from a child.
 pub(crate) fn part_rotations(
     fm: &FitModel,
     rest_verts: &[[f32; 3]],
@@ -146,10 +144,70 @@ pub(crate) fn part_rotations(
     w: &[f64],
 ) -> (Vec<Matrix3<f64>>, Vector3<f64>) {
     let nj = fm.num_joints();
+    let xv = |v: usize| {
+        Vector3::new(
+            rest_verts[v][0] as f64,
+            rest_verts[v][1] as f64,
+            rest_verts[v][2] as f64,
+        )
+    };
+    // Most rigidly attached vertices: the highest weight threshold leaving enough.
     let mut members: Vec<Vec<usize>> = vec![Vec::new(); nj];
     for (v, &(j, wd)) in fm.dominant.iter().enumerate() {
         if wd >= 0.5 && w[v] > 0.0 {
             members[j as usize].push(v);
+        }
+    }
+    for mem in members.iter_mut() {
+        for thr in [0.95f32, 0.85, 0.7] {
+            let strict: Vec<usize> = mem
+                .iter()
+                .copied()
+                .filter(|&v| fm.dominant[v].1 >= thr)
+                .collect();
+            if strict.len() >= 30 {
+                *mem = strict;
+                break;
+            }
+        }
+    }
+    let mut children: Vec<Vec<usize>> = vec![Vec::new(); nj];
+    for c in 1..nj {
+        if let Some(p) = fm.parents[c] {
+            children[p].push(c);
+        }
+    }
+    // Own rigid fit per joint (free pivot): world rotation and head position estimates.
+    let mut own: Vec<Option<(Matrix3<f64>, Vector3<f64>)>> = vec![None; nj];
+    for c in 0..nj {
+        let pts = &members[c];
+        if pts.len() < 4 {
+            continue;
+        }
+        let ws: f64 = pts.iter().map(|&v| w[v]).sum();
+        let cx = pts.iter().map(|&v| xv(v) * w[v]).sum::<Vector3<f64>>() / ws;
+        let cy = pts.iter().map(|&v| targets[v] * w[v]).sum::<Vector3<f64>>() / ws;
+        let mut m = Matrix3::zeros();
+        for &v in pts {
+            m += (targets[v] - cy) * (xv(v) - cx).transpose() * w[v];
+        }
+        let sv = m.svd(false, false).singular_values;
+        let mut sorted = [sv[0], sv[1], sv[2]];
+        sorted.sort_by(|a, b| b.total_cmp(a));
+        // Needs at least two distinct directions for a rotation.
+        if sorted[0] > 0.0 && sorted[1] > 1e-3 * sorted[0] {
+            let r = kabsch(&m, false).0;
+            own[c] = Some((r, cy + r * (rest_joints[c] - cx)));
+        }
+    }
+    // Head estimates for all joints, bottom-up: joints without their own fit borrow a child's.
+    let mut head: Vec<Option<Vector3<f64>>> = own.iter().map(|o| o.map(|(_, g)| g)).collect();
+    for c in (0..nj).rev() {
+        if head[c].is_none() {
+            if let Some(&k) = children[c].iter().find(|&&k| head[k].is_some()) {
+                let rk = own[k].map(|(r, _)| r).unwrap_or_else(Matrix3::identity);
+                head[c] = head[k].map(|g| g - rk * (rest_joints[k] - rest_joints[c]));
+            }
         }
     }
     let mut world: Vec<Matrix3<f64>> = Vec::with_capacity(nj);
@@ -158,50 +216,50 @@ pub(crate) fn part_rotations(
     let mut root_offset = Vector3::zeros();
     for c in 0..nj {
         let (wp, g) = match fm.parents[c] {
-            None => (Matrix3::identity(), rest_joints[c]),
+            None => (Matrix3::identity(), head[c].unwrap_or(rest_joints[c])),
             Some(p) => (
                 world[p],
                 pos[p] + world[p] * (rest_joints[c] - rest_joints[p]),
             ),
         };
-        let pts = &members[c];
-        let mut wc = wp;
-        let mut gc = g;
-        if pts.len() >= 4 {
-            let xv = |v: usize| {
-                Vector3::new(
-                    rest_verts[v][0] as f64,
-                    rest_verts[v][1] as f64,
-                    rest_verts[v][2] as f64,
-                )
-            };
-            // Root: free pivot (centroids), which also corrects the translation.
-            let (cx, cy) = if fm.parents[c].is_none() {
-                let ws: f64 = pts.iter().map(|&v| w[v]).sum();
-                (
-                    pts.iter().map(|&v| xv(v) * w[v]).sum::<Vector3<f64>>() / ws,
-                    pts.iter().map(|&v| targets[v] * w[v]).sum::<Vector3<f64>>() / ws,
-                )
-            } else {
-                (rest_joints[c], g)
-            };
-            let mut m = Matrix3::zeros();
-            for &v in pts {
-                m += (targets[v] - cy) * (xv(v) - cx).transpose() * w[v];
+        // Point pairs (rest, target, weight): own vertices plus children's heads.
+        let mut pairs: Vec<(Vector3<f64>, Vector3<f64>, f64)> = members[c]
+            .iter()
+            .map(|&v| (xv(v), targets[v], w[v]))
+            .collect();
+        let jw = (members[c].len() as f64 / 4.0).max(1.0);
+        for &k in &children[c] {
+            if let Some(hk) = head[k] {
+                pairs.push((rest_joints[k], hk, jw));
             }
-            let sv = m.svd(false, false).singular_values;
-            // Too few distinct directions (a point blob): keep the parent's orientation.
-            if sv[0] > 0.0 && sv[1] > 1e-3 * sv[0] {
-                wc = kabsch(&m, false).0;
-            }
-            if fm.parents[c].is_none() {
-                gc = cy + wc * (rest_joints[c] - cx);
-                root_offset = gc - rest_joints[c];
-            }
+        }
+        pairs.push((rest_joints[c], g, jw));
+        let ws: f64 = pairs.iter().map(|p| p.2).sum();
+        let cx = pairs.iter().map(|p| p.0 * p.2).sum::<Vector3<f64>>() / ws;
+        let cy = pairs.iter().map(|p| p.1 * p.2).sum::<Vector3<f64>>() / ws;
+        let mut m = Matrix3::zeros();
+        for (x, y, wi) in &pairs {
+            m += (y - cy) * (x - cx).transpose() * *wi;
+        }
+        let sv = m.svd(false, false).singular_values;
+        let mut sorted = [sv[0], sv[1], sv[2]];
+        sorted.sort_by(|a, b| b.total_cmp(a));
+        let wc = if sorted[0] > 0.0 && sorted[1] > 1e-3 * sorted[0] {
+            kabsch(&m, false).0
+        } else if let Some(&k) = children[c].iter().find(|&&k| head[k].is_some()) {
+            // A single bone direction: swing the parent's orientation onto it.
+            let d_rest = wp * (rest_joints[k] - rest_joints[c]);
+            let d_tgt = head[k].unwrap_or(g) - g;
+            swing(&d_rest, &d_tgt) * wp
+        } else {
+            wp
+        };
+        if fm.parents[c].is_none() {
+            root_offset = g - rest_joints[c];
         }
         local.push(wp.transpose() * wc);
         world.push(wc);
-        pos.push(gc);
+        pos.push(g);
     }
     (local, root_offset)
 }

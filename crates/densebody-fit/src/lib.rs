@@ -18,6 +18,7 @@
 
 mod eval;
 mod init;
+mod normal;
 // pub mod mesh;
 mod prepared;
 mod result;
@@ -26,7 +27,7 @@ pub mod synthetic;
 pub mod testing;
 
 // pub use mesh::{fit_mesh, validate_mesh, MeshFitOptions};
-pub use prepared::FitModel;
+pub use prepared::{FitModel, DEFAULT_SUBSAMPLE};
 pub use result::FitResult;
 
 use eval::VertexSet;
@@ -93,17 +94,17 @@ impl Default for FitOptions {
     fn default() -> Self {
         FitOptions {
             robust: Robust::GemanMcClure,
-            iterations: 25,
-            subsample: 1200,
+            iterations: 30,
+            subsample: DEFAULT_SUBSAMPLE,
             num_shapes: None,
             fix_shape: false,
             scale: None,
             rotation: None,
             beta_prior: 1e-8,
-            pose_prior: 1e-9,
+            pose_prior: 1e-8,
             limit_weight: 1e-2,
             joint_limits: None,
-            tolerance: 1e-9,
+            tolerance: 1e-6,
         }
     }
 }
@@ -144,7 +145,7 @@ impl FitOptions {
             fix_scale: self.scale.is_some(),
             fix_shape: self.fix_shape,
             s_ref,
-            c_min: 2e-4,
+            c_min: 5e-3,
             tolerance: self.tolerance,
         })
     }
@@ -200,6 +201,7 @@ pub fn fit_vertices_prepared(
     weights: Option<&[f32]>,
     opts: &FitOptions,
 ) -> Result<FitResult, FitError> {
+    let t0 = std::time::Instant::now();
     let model = fm.model;
     let nv = model.num_vertices();
     if targets.len() != nv {
@@ -261,7 +263,9 @@ pub fn fit_vertices_prepared(
             weight: w[v as usize] as f32,
         })
         .collect();
+    let t_init = t0.elapsed();
     let stats = solve::solve(fm, &set, &corr, &mut st, &so);
+    let t_solve = t0.elapsed();
     tracing::debug!(
         iterations = stats.iterations,
         converged = stats.converged,
@@ -270,5 +274,6 @@ pub fn fit_vertices_prepared(
     );
     let mut res = result::finish(fm, &st, stats)?;
     res.set_residual(targets, &w);
+    tracing::debug!(?t_init, ?t_solve, total = ?t0.elapsed(), "fit_vertices timing");
     Ok(res)
 }

@@ -4,6 +4,9 @@
 use crate::FitError;
 use densebody_body::BodyModel;
 
+/// The default number of vertices the iterations use (`FitOptions::subsample`).
+pub const DEFAULT_SUBSAMPLE: usize = 1200;
+
 /// A body model prepared for fitting. Build once per model ([`FitModel::new`]) and
 /// reuse it across fits (preparation is O(V), the same order as one fit).
 #[derive(Debug, Clone)]
@@ -19,6 +22,8 @@ pub struct FitModel<'a> {
     pub(crate) infl: Vec<(u16, f32)>,
     /// Per vertex, the joint with the largest weight and that weight.
     pub(crate) dominant: Vec<(u16, f32)>,
+    /// `subsample(all usable, DEFAULT_SUBSAMPLE)`, cached: the common case.
+    pub(crate) default_subsample: Vec<u32>,
     /// Pose-corrective features (9 (J-1)) or 0 without correctives.
     pub(crate) num_pose_features: usize,
 }
@@ -142,7 +147,7 @@ impl<'a> FitModel<'a> {
             }
             None => 0,
         };
-        Ok(FitModel {
+        let mut fm = FitModel {
             model,
             rig: rig_idx,
             parents: rig.parents.clone(),
@@ -151,7 +156,10 @@ impl<'a> FitModel<'a> {
             infl,
             dominant,
             num_pose_features,
-        })
+            default_subsample: Vec::new(),
+        };
+        fm.default_subsample = fm.subsample_uncached(&vec![true; nv], DEFAULT_SUBSAMPLE);
+        Ok(fm)
     }
 
     /// The body model.
@@ -172,6 +180,13 @@ impl<'a> FitModel<'a> {
     /// one vertex per occupied voxel of a grid sized for the target, plus enough
     /// vertices of every joint that dominates any, so small parts keep a say.
     pub(crate) fn subsample(&self, usable: &[bool], target: usize) -> Vec<u32> {
+        if target == DEFAULT_SUBSAMPLE && usable.iter().all(|&u| u) {
+            return self.default_subsample.clone();
+        }
+        self.subsample_uncached(usable, target)
+    }
+
+    fn subsample_uncached(&self, usable: &[bool], target: usize) -> Vec<u32> {
         let tmpl = &self.model.template;
         let cand: Vec<u32> = (0..tmpl.len() as u32)
             .filter(|&v| usable[v as usize])

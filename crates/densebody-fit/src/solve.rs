@@ -1,7 +1,8 @@
 //! Levenberg-Marquardt on iteratively re-weighted least squares (robust rho), with a
 //! shape prior, a weak pose prior and soft joint limits.
 
-use crate::eval::{jacobian, num_params, pose_input, Frame, Scratch, State, VertexSet};
+use crate::eval::{num_params, pose_input, Frame, State, VertexSet};
+use crate::normal::Layout;
 use crate::prepared::FitModel;
 use crate::Robust;
 use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector3};
@@ -47,8 +48,8 @@ fn residual_norms(fm: &FitModel, set: &VertexSet, fr: &Frame, corr: &[Corr]) -> 
         .collect()
 }
 
-/// Weighted median of the residual norms (zero weights ignored).
-fn median(norms: &[f32], corr: &[Corr]) -> f64 {
+/// Quantile `q` of the residual norms (zero weights ignored).
+fn quantile(norms: &[f32], corr: &[Corr], q: f64) -> f64 {
     let mut v: Vec<f32> = norms
         .iter()
         .zip(corr)
@@ -58,7 +59,7 @@ fn median(norms: &[f32], corr: &[Corr]) -> f64 {
     if v.is_empty() {
         return 0.0;
     }
-    let mid = v.len() / 2;
+    let mid = ((v.len() - 1) as f64 * q) as usize;
     let (_, m, _) = v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
     *m as f64
 }
@@ -150,60 +151,14 @@ fn prior(
     e
 }
 
-fn data_cost(norms: &[f32], corr: &[Corr], o: &SolveOptions, c2: f64, wsum: f64) -> f64 {
-    let inv = 1.0 / (o.s_ref * o.s_ref * wsum);
+fn data_cost(norms: &[f32], corr: &[Corr], robust: Robust, s_ref: f64, c2: f64, wsum: f64) -> f64 {
+    let inv = 1.0 / (s_ref * s_ref * wsum);
     norms
         .iter()
         .zip(corr)
-        .map(|(&n, c)| c.weight as f64 * rho(o.robust, (n as f64).powi(2), c2).0)
+        .map(|(&n, c)| c.weight as f64 * rho(robust, (n as f64).powi(2), c2).0)
         .sum::<f64>()
         * inv
-}
-
-/// A^T A and A^T r for a row-major A (rows x n), split over two threads.
-fn normal_equations(a: &[f32], r: &[f32], n: usize) -> (DMatrix<f64>, DVector<f64>) {
-    let rows = r.len();
-    let half = (rows / 2 / 3) * 3;
-    let ata = |a: &[f32], m: usize| {
-        let mut c = vec![0.0f32; n * n];
-        if m > 0 {
-            // SAFETY: A is m x n row-major; A^T is read with strides (1, n); C is n x n.
-            unsafe {
-                matrixmultiply::sgemm(
-                    n,
-                    m,
-                    n,
-                    1.0,
-                    a.as_ptr(),
-                    1,
-                    n as isize,
-                    a.as_ptr(),
-                    n as isize,
-                    1,
-                    0.0,
-                    c.as_mut_ptr(),
-                    n as isize,
-                    1,
-                );
-            }
-        }
-        c
-    };
-    let (c1, c2) = rayon::join(
-        || ata(&a[..half * n], half),
-        || ata(&a[half * n..], rows - half),
-    );
-    let h = DMatrix::from_fn(n, n, |i, j| c1[i * n + j] as f64 + c2[i * n + j] as f64);
-    let mut g = DVector::zeros(n);
-    for (row, &ri) in a.chunks_exact(n).zip(r) {
-        if ri == 0.0 {
-            continue;
-        }
-        for (gj, &aj) in g.iter_mut().zip(row) {
-            *gj += (aj * ri) as f64;
-        }
-    }
-    (h, g)
 }
 
 fn apply(st: &State, d: &DVector<f64>, nj: usize) -> State {
@@ -232,8 +187,8 @@ pub(crate) fn solve(
     let k = st.beta.len();
     let n = num_params(nj, k);
     let wsum: f64 = corr.iter().map(|c| c.weight as f64).sum::<f64>().max(1e-12);
-    let mut a = vec![0.0f32; corr.len() * 3 * n];
-    let mut r = vec![0.0f32; corr.len() * 3];
+    let layout = Layout::new(fm, set, corr);
+    let mut sw = vec![0.0f32; corr.len()];
     let mut lambda = 1e-4;
     let mut stats = SolveStats {
         iterations: 0,
@@ -241,29 +196,30 @@ pub(crate) fn solve(
     };
     let mut fr = Frame::new(fm, st);
     let mut norms = residual_norms(fm, set, &fr, corr);
+    let mut c = f64::INFINITY;
     for it in 0..o.iterations {
         stats.iterations = it + 1;
-        let c = (3.0 * median(&norms, corr)).max(o.c_min * o.s_ref);
+        // Robust scale: from the median, but never below the 80 % quantile's scale (a
+        // misfit part larger than the outlier share keeps its pull) nor c_min (a bounded
+        // loss with a tiny scale lets whole limbs go "outlier" for free); it only
+        // shrinks, by clear steps, so late iterations minimise one fixed objective.
+        let c_new = (3.0 * quantile(&norms, corr, 0.5))
+            .max(1.5 * quantile(&norms, corr, 0.8))
+            .max(o.c_min * o.s_ref);
+        if c_new < 0.8 * c {
+            c = c_new;
+        }
+        let robust = o.robust;
         let c2 = c * c;
         let scale = 1.0 / (o.s_ref * o.s_ref * wsum);
-        a.fill(0.0);
-        let robust = o.robust;
-        a.par_chunks_mut(3 * n)
-            .zip(r.par_chunks_mut(3))
-            .zip(corr.par_iter().zip(norms.par_iter()))
-            .for_each_init(
-                || Scratch::new(nj),
-                |sc, ((rows, rr), (cr, &nrm))| {
-                    let w = cr.weight as f64 * rho(robust, (nrm as f64).powi(2), c2).1 * scale;
-                    let sw = w.sqrt() as f32;
-                    let y = jacobian(fm, set, &fr, cr.slot as usize, sw, rows, sc);
-                    for q in 0..3 {
-                        rr[q] = (y[q] - cr.target[q]) * sw;
-                    }
-                },
-            );
-        let (mut h, mut g) = normal_equations(&a, &r, n);
-        let cost0 = data_cost(&norms, corr, o, c2, wsum) + prior(fm, st, o, Some((&mut h, &mut g)));
+        let tt = std::time::Instant::now();
+        for ((w, cr), &nrm) in sw.iter_mut().zip(corr).zip(&norms) {
+            *w = (cr.weight as f64 * rho(robust, (nrm as f64).powi(2), c2).1 * scale).sqrt() as f32;
+        }
+        let (mut h, mut g) = layout.assemble(fm, set, &fr, corr, &sw);
+        let mut evals = 0;
+        let cost0 = data_cost(&norms, corr, robust, o.s_ref, c2, wsum)
+            + prior(fm, st, o, Some((&mut h, &mut g)));
         let mut fixed: Vec<usize> = Vec::new();
         if o.fix_scale {
             fixed.push(0);
@@ -287,11 +243,21 @@ pub(crate) fn solve(
                 lambda *= 10.0;
                 continue;
             };
-            let d = -ch.solve(&g);
+            let mut d = -ch.solve(&g);
+            // Trust region on joint rotations: no joint turns by more than 0.5 rad a step.
+            // Trust region on joint rotations: no joint turns by more than 0.5 rad a step.
+            for c in 0..nj {
+                let nrm = d.rows(4 + 3 * c, 3).norm();
+                if nrm > 0.5 {
+                    d.rows_mut(4 + 3 * c, 3).scale_mut(0.5 / nrm);
+                }
+            }
             let cand = apply(st, &d, nj);
             let fr2 = Frame::new(fm, &cand);
             let norms2 = residual_norms(fm, set, &fr2, corr);
-            let cost1 = data_cost(&norms2, corr, o, c2, wsum) + prior(fm, &cand, o, None);
+            evals += 1;
+            let cost1 =
+                data_cost(&norms2, corr, robust, o.s_ref, c2, wsum) + prior(fm, &cand, o, None);
             if cost1.is_finite() && cost1 <= cost0 {
                 let rel = (cost0 - cost1) / cost0.max(1e-300);
                 *st = cand;
@@ -299,13 +265,22 @@ pub(crate) fn solve(
                 norms = norms2;
                 lambda = (lambda / 4.0).max(1e-9);
                 accepted = true;
-                if rel < o.tolerance && d.norm() < 1e-4 {
+                // Relative or absolute (~0.05 mm rms-equivalent) stalls end it.
+                if rel < o.tolerance || cost0 - cost1 < 1e-9 {
                     stats.converged = true;
                 }
                 break;
             }
             lambda *= 8.0;
         }
+        tracing::trace!(
+            it,
+            ms = tt.elapsed().as_secs_f64() * 1e3,
+            evals,
+            cost0,
+            lambda,
+            "lm iteration"
+        );
         if !accepted {
             // No step decreases the cost: at a minimum to numerical precision.
             stats.converged = true;

@@ -28,7 +28,7 @@ pub struct CaseSpec {
 impl Default for CaseSpec {
     fn default() -> Self {
         CaseSpec {
-            pose_sigma: 0.3,
+            pose_sigma: 0.2,
             beta_sigma: 1.0,
             noise_m: 0.0,
             outlier_fraction: 0.0,

@@ -216,7 +216,9 @@ fn bad_inputs_are_rejected() {
     assert!(msg(fit_vertices(&m, &case.targets, Some(&zero), &o)).contains("fewer than 4"));
     assert!(msg(fit_vertices(&m, &case.targets, Some(&w[1..]), &o)).contains("weights given"));
     let mirrored: Vec<[f32; 3]> = case.targets.iter().map(|p| [-p[0], p[1], p[2]]).collect();
-    assert!(msg(fit_vertices(&m, &mirrored, None, &o)).contains("mirror"));
+    // A left-handed input cannot be fitted by a proper similarity: the quality score says so.
+    let mf = fit_vertices(&m, &mirrored, None, &o).unwrap();
+    assert!(mf.residual_median_mm > 10.0, "{}", mf.residual_median_mm);
     let same = vec![[0.5f32, 0.5, 0.5]; case.targets.len()];
     assert!(msg(fit_vertices(&m, &same, None, &o)).contains("degenerate"));
     let bad_rot = FitOptions {
