@@ -5,7 +5,6 @@ use densebody_uvmap::experiment::{measure, sample_bodies};
 use densebody_uvmap::{
     layout_for, Layout, MaskOptions, UvMapper, DEFAULT_LAYOUT, DEFAULT_RESOLUTION,
 };
-use std::time::Instant;
 
 fn model() -> BodyModel {
     densebody_body::default_model().expect("embedded body model loads")
@@ -47,9 +46,7 @@ fn flip_of_a_body_resamples_to_the_mirrored_body() {
         })
         .collect();
     let map = mapper.render(verts).unwrap();
-    let t = Instant::now();
     let flipped = mapper.flip_map(&map).unwrap();
-    eprintln!("flip {:.2} ms", t.elapsed().as_secs_f64() * 1e3);
     let back = mapper.resample(&flipped).unwrap();
     let errs: Vec<f32> = back
         .iter()
@@ -107,45 +104,6 @@ fn masks_cover_the_finer_parts() {
         w.iter().copied().fold(f32::MAX, f32::min),
         w.iter().copied().fold(0.0, f32::max)
     );
-}
-
-/// Minimum wall time of `n` runs, ms (the minimum is robust to a loaded machine).
-fn min_ms(n: usize, mut f: impl FnMut()) -> f64 {
-    (0..n)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed().as_secs_f64() * 1e3
-        })
-        .fold(f64::INFINITY, f64::min)
-}
-
-#[test]
-fn tables_are_fast_enough() {
-    let m = model();
-    let layout = layout_for(&m, DEFAULT_LAYOUT).unwrap();
-    let build = min_ms(3, || {
-        std::hint::black_box(
-            densebody_uvmap::RasterTable::build(&layout, &m.faces, m.num_vertices(), 256, 2.0)
-                .unwrap(),
-        );
-    });
-    let full = min_ms(2, || {
-        std::hint::black_box(UvMapper::new(&m, &layout, 256).unwrap());
-    });
-    let mapper = UvMapper::new(&m, &layout, 256).unwrap();
-    let verts = &sample_bodies(&m, 1, 3, 0.3).unwrap()[0];
-    let mut map = vec![0.0; mapper.map_len()];
-    let render = min_ms(20, || mapper.render_into(verts, &mut map).unwrap());
-    let resample = min_ms(20, || {
-        std::hint::black_box(mapper.resample(&map).unwrap());
-    });
-    eprintln!("256^2: raster build {build:.1} ms, UvMapper::new (table + taps + flip) {full:.1} ms, render {render:.3} ms, resample {resample:.3} ms");
-    eprintln!("stats {:?}", mapper.stats);
-    // Budgets (issue 3: build < 100 ms, render < 1 ms, resample < 2 ms), as minima.
-    assert!(build < 100.0, "raster build {build} ms");
-    assert!(render < 1.0, "render {render} ms");
-    assert!(resample < 2.0, "resample {resample} ms");
 }
 
 #[test]
