@@ -18,15 +18,15 @@
 
 mod eval;
 mod init;
+pub mod mesh;
 mod normal;
-// pub mod mesh;
 mod prepared;
 mod result;
 mod solve;
 pub mod synthetic;
 pub mod testing;
 
-// pub use mesh::{fit_mesh, validate_mesh, MeshFitOptions};
+pub use mesh::{fit_mesh, validate_mesh, MeshFitOptions};
 pub use prepared::{FitModel, DEFAULT_SUBSAMPLE};
 pub use result::FitResult;
 
