@@ -1,9 +1,201 @@
-//! `densebody fit`.
+//! `densebody fit`: fit the body model to a mesh or scan (or benchmark the fitter).
+
+use anyhow::Context;
+use densebody_cli::bad_input;
+use densebody_fit::testing::{bench_fit, CaseSpec};
+use densebody_fit::{fit_mesh, validate_mesh, FitOptions, FitResult, MeshFitOptions};
+use std::path::{Path, PathBuf};
 
 /// Arguments of `densebody fit`.
 #[derive(clap::Args)]
-pub struct Args {}
+#[command(
+    after_help = "Examples:\n  densebody fit scan.obj -o fitted.json\n  densebody fit scan.obj -o fitted.obj\n  densebody fit --bench 20 --noise 10 --outliers 0.05 --json"
+)]
+pub struct Args {
+    /// Triangle mesh (.obj) to fit.
+    mesh: Option<PathBuf>,
+    /// Output: .json (params, joints_3d, fit_residual_mm) or .obj (fitted mesh).
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    /// Run N random synthetic fits on the embedded model and print timing and errors.
+    #[arg(long, value_name = "N")]
+    bench: Option<usize>,
+    /// Bench: Gaussian noise per axis, millimetres.
+    #[arg(long, default_value_t = 0.0)]
+    noise: f32,
+    /// Bench: fraction of targets moved 100-300 mm away.
+    #[arg(long, default_value_t = 0.0)]
+    outliers: f32,
+    /// Print results as JSON.
+    #[arg(long)]
+    json: bool,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`densebody fit` is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if let Some(n) = args.bench {
+        return bench(n, &args);
+    }
+    let mesh = args
+        .mesh
+        .as_ref()
+        .ok_or_else(|| anyhow::anyhow!("a MESH.obj argument (or --bench N) is required"))?;
+    let out = args
+        .output
+        .as_ref()
+        .ok_or_else(|| anyhow::anyhow!("-o OUT.{{json,obj}} is required"))?;
+    let ext = out
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    if ext != "json" && ext != "obj" {
+        anyhow::bail!(
+            "{}: unsupported output type (use .json or .obj)",
+            out.display()
+        );
+    }
+    let (verts, faces) = read_obj(mesh)?;
+    validate_mesh(&verts, &faces).map_err(|e| bad_input(format!("{}: {e}", mesh.display())))?;
+    let model = densebody_body::default_model().context("loading the embedded body model")?;
+    let fit = fit_mesh(&model, &verts, &faces, &MeshFitOptions::default())?;
+    tracing::info!(residual_mm = fit.residual_mm, "fitted {}", mesh.display());
+    let text = if ext == "json" {
+        fit_json(&model, &fit).to_string()
+    } else {
+        obj_text(&fit.vertices_input, &model.faces)
+    };
+    write_atomic(out, text.as_bytes())?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({"output": out.display().to_string(), "fit_residual_mm": fit.residual_mm})
+        );
+    } else {
+        println!(
+            "{}: fit residual {:.2} mm -> {}",
+            mesh.display(),
+            fit.residual_mm,
+            out.display()
+        );
+    }
+    Ok(())
+}
+
+fn bench(n: usize, args: &Args) -> anyhow::Result<()> {
+    let model = densebody_body::default_model().context("loading the embedded body model")?;
+    let spec = CaseSpec {
+        noise_m: args.noise / 1000.0,
+        outlier_fraction: args.outliers,
+        ..Default::default()
+    };
+    let r = bench_fit(&model, n, &spec, &FitOptions::default(), |_| {})?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({"fits": r.fits, "vertices": r.vertices, "median_ms": r.median_ms, "min_ms": r.min_ms,
+                "max_ms": r.max_ms, "vertex_mean_mm": r.vertex_mean_mm, "joint_mean_mm": r.joint_mean_mm,
+                "vertex_mean_mm_worst": r.vertex_mean_mm_worst, "vertex_max_mm_worst": r.vertex_max_mm_worst,
+                "joint_max_mm_worst": r.joint_max_mm_worst, "iterations_median": r.iterations_median})
+        );
+    } else {
+        println!("{r:#?}");
+    }
+    Ok(())
+}
+
+/// Reads the triangles of an OBJ file (polygons fan-triangulated, negative indices allowed).
+fn read_obj(path: &Path) -> anyhow::Result<(Vec<[f32; 3]>, Vec<[u32; 3]>)> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
+    let bad = |line: usize, what: &str| bad_input(format!("{}:{line}: {what}", path.display()));
+    let mut v = Vec::new();
+    let mut f = Vec::new();
+    for (ln, line) in text.lines().enumerate() {
+        let mut it = line.split_whitespace();
+        match it.next() {
+            Some("v") => {
+                let c: Vec<f32> = it
+                    .take(3)
+                    .map(|x| x.parse::<f32>())
+                    .collect::<Result<_, _>>()
+                    .map_err(|_| bad(ln + 1, "bad vertex coordinate"))?;
+                if c.len() != 3 {
+                    return Err(bad(ln + 1, "vertex needs 3 coordinates"));
+                }
+                v.push([c[0], c[1], c[2]]);
+            }
+            Some("f") => {
+                let mut idx = Vec::new();
+                for tok in it {
+                    let i: i64 = tok
+                        .split('/')
+                        .next()
+                        .unwrap_or("")
+                        .parse()
+                        .map_err(|_| bad(ln + 1, "bad face index"))?;
+                    let i = if i < 0 { v.len() as i64 + i } else { i - 1 };
+                    if i < 0 || i > u32::MAX as i64 {
+                        return Err(bad(ln + 1, "face index out of range"));
+                    }
+                    idx.push(i as u32);
+                }
+                if idx.len() < 3 {
+                    return Err(bad(ln + 1, "face needs at least 3 vertices"));
+                }
+                for k in 1..idx.len() - 1 {
+                    f.push([idx[0], idx[k], idx[k + 1]]);
+                }
+            }
+            _ => {}
+        }
+    }
+    if v.is_empty() && f.is_empty() {
+        return Err(bad_input(format!(
+            "{}: not an OBJ mesh (no vertices, no faces)",
+            path.display()
+        )));
+    }
+    Ok((v, f))
+}
+
+fn fit_json(model: &densebody_body::BodyModel, fit: &FitResult) -> serde_json::Value {
+    let rig = &model.rigs[fit.rig];
+    let theta: serde_json::Map<String, serde_json::Value> = rig
+        .joint_names
+        .iter()
+        .zip(&fit.theta)
+        .map(|(n, t)| (n.clone(), serde_json::json!(t)))
+        .collect();
+    let joints: serde_json::Map<String, serde_json::Value> = model
+        .smpl24
+        .names
+        .iter()
+        .zip(&fit.smpl24_input)
+        .map(|(n, p)| (n.clone(), serde_json::json!(p)))
+        .collect();
+    serde_json::json!({
+        "params": {"model": model.name, "rig": rig.name, "scale": fit.scale, "rotation": fit.rotation,
+                   "translation": fit.translation, "beta": fit.beta, "theta": theta},
+        "joints_3d": joints,
+        "fit_residual_mm": fit.residual_mm,
+    })
+}
+
+fn obj_text(v: &[[f32; 3]], f: &[[u32; 3]]) -> String {
+    let mut s = String::from("# densebody fit\n");
+    for p in v {
+        s += &format!("v {} {} {}\n", p[0], p[1], p[2]);
+    }
+    for t in f {
+        s += &format!("f {} {} {}\n", t[0] + 1, t[1] + 1, t[2] + 1);
+    }
+    s
+}
+
+/// Writes via a temporary file in the same folder, then renames.
+fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let tmp = path.with_extension("tmp~");
+    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
+    Ok(())
 }

@@ -59,7 +59,7 @@ pub fn validate_mesh(vertices: &[[f32; 3]], faces: &[[u32; 3]]) -> Result<(), Fi
         )));
     }
     let area: f64 = faces.iter().map(|f| tri_area(vertices, f)).sum();
-    if !(area > 0.0) {
+    if area.is_nan() || area <= 0.0 {
         return Err(FitError::Input("the mesh has zero surface area".into()));
     }
     Ok(())
