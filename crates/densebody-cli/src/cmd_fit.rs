@@ -104,7 +104,10 @@ fn bench(n: usize, args: &Args) -> anyhow::Result<()> {
 }
 
 /// Reads the triangles of an OBJ file (polygons fan-triangulated, negative indices allowed).
-fn read_obj(path: &Path) -> anyhow::Result<(Vec<[f32; 3]>, Vec<[u32; 3]>)> {
+/// Vertices and triangles of a mesh.
+type Mesh = (Vec<[f32; 3]>, Vec<[u32; 3]>);
+
+fn read_obj(path: &Path) -> anyhow::Result<Mesh> {
     let text =
         std::fs::read_to_string(path).map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
     let bad = |line: usize, what: &str| bad_input(format!("{}:{line}: {what}", path.display()));
