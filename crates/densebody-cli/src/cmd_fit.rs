@@ -14,6 +14,9 @@ use std::path::{Path, PathBuf};
 pub struct Args {
     /// Triangle mesh (.obj) to fit.
     mesh: Option<PathBuf>,
+    /// Body model (.safetensors asset, SMPL-family .npz/.pkl); default: the embedded model.
+    #[arg(long, value_name = "MODEL")]
+    body: Option<PathBuf>,
     /// Output: .json (params, joints_3d, fit_residual_mm) or .obj (fitted mesh).
     #[arg(short, long)]
     output: Option<PathBuf>,
@@ -56,7 +59,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let (verts, faces) = read_obj(mesh)?;
     validate_mesh(&verts, &faces).map_err(|e| bad_input(format!("{}: {e}", mesh.display())))?;
-    let model = densebody_body::default_model().context("loading the embedded body model")?;
+    let model = match &args.body {
+        Some(p) => densebody_body::BodyModel::load(p).map_err(bad_input)?,
+        None => densebody_body::default_model().context("loading the embedded body model")?,
+    };
     let fit = fit_mesh(&model, &verts, &faces, &MeshFitOptions::default())?;
     tracing::info!(residual_mm = fit.residual_mm, "fitted {}", mesh.display());
     let text = if ext == "json" {
