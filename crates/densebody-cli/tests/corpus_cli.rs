@@ -355,8 +355,6 @@ fn bad_meshes_for_fit() {
         ("no_faces.obj", "v 0 0 0\n"),
         ("empty.obj", ""),
         ("binary.obj", "\u{0}\u{1}\u{2}garbage"),
-        // tobj 4.0.5 overflows on this (fuzz finding, tests/corpus/README.md).
-        ("neg_normal.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//-11 2//1 3//1\n"),
     ];
     for (name, text) in cases {
         let p = write(&d.path().join(name), text.as_bytes());
@@ -364,6 +362,18 @@ fn bad_meshes_for_fit() {
         run(&["fit", s(&p), "-o", s(&out)]).expect(BAD_INPUT, &[name]);
         assert!(!out.exists(), "{name}: output left behind");
     }
+    // tobj 4.0.5 overflows on a normal index before the first normal (fuzz
+    // finding, docs/fuzzing.md). The positions are valid and fit uses no normals,
+    // so a result is fine; a panic or a half-written file is not.
+    let p = write(
+        &d.path().join("neg_normal.obj"),
+        b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//-11 2//1 3//1\n",
+    );
+    let out = d.path().join("neg_normal.json");
+    let r = run(&["fit", s(&p), "-o", s(&out)]);
+    assert!(r.code == 0 || r.code == BAD_INPUT, "{}", r.stderr);
+    assert!(!r.stderr.contains("panicked"), "{}", r.stderr);
+    assert_eq!(out.exists(), r.code == 0);
 }
 
 #[test]
