@@ -11,7 +11,9 @@ pub fn rng(seed: u64) -> rand_chacha::ChaCha8Rng {
 
 pub fn randn(n: usize, h: usize, w: usize, c: usize, seed: u64) -> Tensor {
     let mut r = rng(seed);
-    let data = (0..n * h * w * c).map(|_| r.random_range(-1.0f32..1.0)).collect();
+    let data = (0..n * h * w * c)
+        .map(|_| r.random_range(-1.0f32..1.0))
+        .collect();
     Tensor::from_vec(n, h, w, c, data).unwrap()
 }
 
