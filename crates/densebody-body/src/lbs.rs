@@ -46,7 +46,9 @@ fn check_beta(model: &BodyModel, beta: &[f32]) -> Result<(), BodyError> {
         )));
     }
     if beta.iter().any(|b| !b.is_finite()) {
-        return Err(BodyError::Param("shape coefficients contain NaN or inf".into()));
+        return Err(BodyError::Param(
+            "shape coefficients contain NaN or inf".into(),
+        ));
     }
     Ok(())
 }
@@ -91,9 +93,12 @@ impl BodyModel {
     }
 
     pub(crate) fn rig_checked(&self, rig: usize) -> Result<&Rig, BodyError> {
-        self.rigs
-            .get(rig)
-            .ok_or_else(|| BodyError::Param(format!("rig index {rig} out of range ({} rigs)", self.rigs.len())))
+        self.rigs.get(rig).ok_or_else(|| {
+            BodyError::Param(format!(
+                "rig index {rig} out of range ({} rigs)",
+                self.rigs.len()
+            ))
+        })
     }
 
     /// Poses the body: shape, pose correctives (if any), forward kinematics, LBS.
@@ -107,12 +112,22 @@ impl BodyModel {
                 r.name
             )));
         }
-        if pose.rotations.iter().flatten().chain(pose.translation.iter()).any(|x| !x.is_finite()) {
+        if pose
+            .rotations
+            .iter()
+            .flatten()
+            .chain(pose.translation.iter())
+            .any(|x| !x.is_finite())
+        {
             return Err(BodyError::Param("pose contains NaN or inf".into()));
         }
         let mut shaped = self.shaped_vertices(beta)?;
         let rest_j = self.rest_joints(rig, beta)?;
-        let rots: Vec<Matrix3<f32>> = pose.rotations.iter().map(|&a| axis_angle_to_matrix(a)).collect();
+        let rots: Vec<Matrix3<f32>> = pose
+            .rotations
+            .iter()
+            .map(|&a| axis_angle_to_matrix(a))
+            .collect();
         if let Some(pd) = &self.pose_dirs {
             apply_pose_dirs(&mut shaped, pd, &rots)?;
         }
@@ -123,7 +138,10 @@ impl BodyModel {
             .map(|(g, j)| g * Matrix4::new_translation(&Vector3::new(-j[0], -j[1], -j[2])))
             .collect();
         let vertices = skin_vertices(&shaped, &r.skin, &skinning);
-        let joints = world.iter().map(|g| [g[(0, 3)], g[(1, 3)], g[(2, 3)]]).collect();
+        let joints = world
+            .iter()
+            .map(|g| [g[(0, 3)], g[(1, 3)], g[(2, 3)]])
+            .collect();
         Ok(Posed {
             vertices,
             joints,
@@ -181,7 +199,11 @@ pub fn forward_kinematics(
 }
 
 /// Linear blend skinning of `verts` with per-joint skinning transforms.
-pub fn skin_vertices(verts: &[[f32; 3]], skin: &crate::model::SkinWeights, skinning: &[Matrix4<f32>]) -> Vec<[f32; 3]> {
+pub fn skin_vertices(
+    verts: &[[f32; 3]],
+    skin: &crate::model::SkinWeights,
+    skinning: &[Matrix4<f32>],
+) -> Vec<[f32; 3]> {
     let m = skin.influences;
     verts
         .iter()
@@ -200,7 +222,11 @@ pub fn skin_vertices(verts: &[[f32; 3]], skin: &crate::model::SkinWeights, skinn
         .collect()
 }
 
-fn apply_pose_dirs(shaped: &mut [[f32; 3]], pd: &crate::model::PoseDirs, rots: &[Matrix3<f32>]) -> Result<(), BodyError> {
+fn apply_pose_dirs(
+    shaped: &mut [[f32; 3]],
+    pd: &crate::model::PoseDirs,
+    rots: &[Matrix3<f32>],
+) -> Result<(), BodyError> {
     let nf = 9 * rots.len().saturating_sub(1);
     if pd.num_features != nf {
         return Err(BodyError::Param(format!(

@@ -211,13 +211,15 @@ fn validate_rig(m: &BodyModel, r: &Rig, origin: &str) -> R {
                     format!("rig '{name}': joint 0 must be the root, has parent {p}"),
                 ))
             }
-            (c, None) => return Err(bad(
-                origin,
-                format!(
+            (c, None) => {
+                return Err(bad(
+                    origin,
+                    format!(
                     "rig '{name}': joint {c} '{}' is a second root; the joints must form one tree",
                     r.joint_names[c]
                 ),
-            )),
+                ))
+            }
             (c, Some(p)) if *p >= c => {
                 return Err(bad(
                     origin,

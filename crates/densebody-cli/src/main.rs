@@ -14,7 +14,11 @@ mod cmd_train;
 mod cmd_uvmap;
 
 #[derive(Parser)]
-#[command(name = "densebody", version, about = "One photo of a person in, a rigged, shaped, posed 3D avatar out")]
+#[command(
+    name = "densebody",
+    version,
+    about = "One photo of a person in, a rigged, shaped, posed 3D avatar out"
+)]
 struct Cli {
     /// More log output (-v info, -vv debug).
     #[arg(short, long, action = clap::ArgAction::Count, global = true)]
@@ -54,8 +58,12 @@ fn main() {
         1 => "info",
         _ => "debug",
     };
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
-    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
     let result = match cli.command {
         Command::Reconstruct(a) => cmd_reconstruct::run(a),
         Command::Batch(a) => cmd_batch::run(a),

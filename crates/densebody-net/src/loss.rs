@@ -32,7 +32,11 @@ pub struct LossValue {
 #[derive(Debug, thiserror::Error)]
 pub enum LossError {
     #[error("loss mask has {got} texels, expected {expected} for resolution {resolution}")]
-    MaskSize { got: usize, expected: usize, resolution: usize },
+    MaskSize {
+        got: usize,
+        expected: usize,
+        resolution: usize,
+    },
     #[error("loss weight mask has no positive weight")]
     EmptyMask,
     #[error("loss weight mask contains a negative or non-finite value")]
@@ -41,7 +45,12 @@ pub enum LossError {
 
 impl MapLoss {
     /// Builds the loss from a weight mask and a per-texel part id (`None` = invalid texel).
-    pub fn new(resolution: usize, weight: Vec<f32>, part: &[Option<u16>], tv_lambda: f32) -> Result<Self, LossError> {
+    pub fn new(
+        resolution: usize,
+        weight: Vec<f32>,
+        part: &[Option<u16>],
+        tv_lambda: f32,
+    ) -> Result<Self, LossError> {
         let n = resolution * resolution;
         for got in [weight.len(), part.len()] {
             if got != n {
@@ -87,9 +96,21 @@ impl MapLoss {
     pub fn evaluate(&self, pred: &[f32], target: &[f32], grad: &mut [f32]) -> LossValue {
         let texels = self.resolution * self.resolution;
         let per_sample = texels * 3;
-        assert_eq!(pred.len(), target.len(), "prediction and target sizes differ");
-        assert_eq!(pred.len(), grad.len(), "prediction and gradient sizes differ");
-        assert_eq!(pred.len() % per_sample, 0, "map size is not a multiple of R*R*3");
+        assert_eq!(
+            pred.len(),
+            target.len(),
+            "prediction and target sizes differ"
+        );
+        assert_eq!(
+            pred.len(),
+            grad.len(),
+            "prediction and gradient sizes differ"
+        );
+        assert_eq!(
+            pred.len() % per_sample,
+            0,
+            "map size is not a multiple of R*R*3"
+        );
         let batch = pred.len() / per_sample;
         let l1_norm = 1.0 / (batch as f32 * self.weight_sum * 3.0);
         let tv_norm = if self.tv_pairs.is_empty() {
@@ -132,7 +153,11 @@ impl MapLoss {
         }
         let l1 = (l1 * l1_norm as f64) as f32;
         let tv = (tv * tv_norm as f64) as f32;
-        LossValue { total: l1 + tv, l1, tv }
+        LossValue {
+            total: l1 + tv,
+            l1,
+            tv,
+        }
     }
 }
 
@@ -152,7 +177,13 @@ mod tests {
 
     /// 2x2 map: texels 0,1 part 0; texel 2 part 1; texel 3 invalid.
     fn tiny() -> MapLoss {
-        MapLoss::new(2, vec![1.0, 1.0, 2.0, 0.0], &[Some(0), Some(0), Some(1), None], 0.5).unwrap()
+        MapLoss::new(
+            2,
+            vec![1.0, 1.0, 2.0, 0.0],
+            &[Some(0), Some(0), Some(1), None],
+            0.5,
+        )
+        .unwrap()
     }
 
     #[test]
@@ -188,11 +219,29 @@ mod tests {
     #[test]
     fn gradient_matches_finite_differences() {
         let r = 4;
-        let weight: Vec<f32> = (0..16).map(|i| if i % 5 == 4 { 0.0 } else { 0.5 + (i % 3) as f32 }).collect();
-        let part: Vec<Option<u16>> = (0..16).map(|i| if i % 5 == 4 { None } else { Some((i / 8) as u16) }).collect();
+        let weight: Vec<f32> = (0..16)
+            .map(|i| {
+                if i % 5 == 4 {
+                    0.0
+                } else {
+                    0.5 + (i % 3) as f32
+                }
+            })
+            .collect();
+        let part: Vec<Option<u16>> = (0..16)
+            .map(|i| {
+                if i % 5 == 4 {
+                    None
+                } else {
+                    Some((i / 8) as u16)
+                }
+            })
+            .collect();
         let l = MapLoss::new(r, weight, &part, 0.3).unwrap();
         let n = 2 * r * r * 3;
-        let pred: Vec<f32> = (0..n).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.13 + 0.01).collect();
+        let pred: Vec<f32> = (0..n)
+            .map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.13 + 0.01)
+            .collect();
         let target: Vec<f32> = (0..n).map(|i| ((i * 17 % 7) as f32 - 3.0) * 0.11).collect();
         let mut grad = vec![0.0; n];
         l.evaluate(&pred, &target, &mut grad);
@@ -203,15 +252,30 @@ mod tests {
             p1[k] += h;
             let mut p0 = pred.clone();
             p0[k] -= h;
-            let fd = (l.evaluate(&p1, &target, &mut scratch).total - l.evaluate(&p0, &target, &mut scratch).total) / (2.0 * h);
-            assert!((fd - grad[k]).abs() < 2e-3, "k={k}: fd {fd} vs analytic {}", grad[k]);
+            let fd = (l.evaluate(&p1, &target, &mut scratch).total
+                - l.evaluate(&p0, &target, &mut scratch).total)
+                / (2.0 * h);
+            assert!(
+                (fd - grad[k]).abs() < 2e-3,
+                "k={k}: fd {fd} vs analytic {}",
+                grad[k]
+            );
         }
     }
 
     #[test]
     fn rejects_bad_masks() {
-        assert!(matches!(MapLoss::new(2, vec![1.0; 3], &[None; 4], 0.1), Err(LossError::MaskSize { .. })));
-        assert!(matches!(MapLoss::new(2, vec![0.0; 4], &[None; 4], 0.1), Err(LossError::EmptyMask)));
-        assert!(matches!(MapLoss::new(2, vec![f32::NAN, 1.0, 1.0, 1.0], &[None; 4], 0.1), Err(LossError::BadWeight)));
+        assert!(matches!(
+            MapLoss::new(2, vec![1.0; 3], &[None; 4], 0.1),
+            Err(LossError::MaskSize { .. })
+        ));
+        assert!(matches!(
+            MapLoss::new(2, vec![0.0; 4], &[None; 4], 0.1),
+            Err(LossError::EmptyMask)
+        ));
+        assert!(matches!(
+            MapLoss::new(2, vec![f32::NAN, 1.0, 1.0, 1.0], &[None; 4], 0.1),
+            Err(LossError::BadWeight)
+        ));
     }
 }
