@@ -69,6 +69,7 @@ pub fn load_smpl(path: &Path, opts: &SmplOptions) -> Result<BodyModel, BodyError
 
 /// Parses SMPL arrays from `.npz` bytes.
 pub fn read_npz(bytes: &[u8], origin: &str) -> Result<SmplArrays, BodyError> {
+    check_npy_headers(bytes, origin)?;
     let mut ar = npyz::npz::NpzArchive::new(std::io::Cursor::new(bytes))
         .map_err(|e| BodyError::invalid(origin, format!("not a readable .npz (zip) file: {e}")))?;
     let mut get = |key: &str| -> Result<Option<NdArray>, BodyError> {
@@ -93,6 +94,54 @@ pub fn read_npz(bytes: &[u8], origin: &str) -> Result<SmplArrays, BodyError> {
         kintree_table: req(get("kintree_table")?, "kintree_table")?,
         f: req(get("f")?, "f")?,
     })
+}
+
+/// Largest `.npy` header accepted: numpy's own default limit is 10,000 bytes.
+pub const MAX_NPY_HEADER_BYTES: usize = 65_536;
+
+/// Checks every `.npy` member's declared header length before npyz reads it: npyz
+/// allocates the declared length up front, so a 300-byte file could ask for 4 GiB.
+fn check_npy_headers(bytes: &[u8], origin: &str) -> Result<(), BodyError> {
+    use std::io::Read;
+    let bad = |p: String| BodyError::invalid(origin, p);
+    let mut ar = zip::ZipArchive::new(std::io::Cursor::new(bytes))
+        .map_err(|e| bad(format!("not a readable .npz (zip) file: {e}")))?;
+    for i in 0..ar.len() {
+        let mut entry = ar
+            .by_index(i)
+            .map_err(|e| bad(format!("zip entry {i}: {e}")))?;
+        let name = entry.name().to_string();
+        let mut head = [0u8; 12];
+        let mut got = 0;
+        while got < head.len() {
+            match entry.read(&mut head[got..]) {
+                Ok(0) => break,
+                Ok(n) => got += n,
+                Err(e) => return Err(bad(format!("array '{name}': unreadable data: {e}"))),
+            }
+        }
+        if got < 10 || &head[..6] != b"\x93NUMPY" {
+            // Not an .npy member: npyz reports it if the member is one we need.
+            continue;
+        }
+        let header_len = match head[6] {
+            1 => u16::from_le_bytes([head[8], head[9]]) as usize,
+            2 | 3 if got >= 12 => {
+                u32::from_le_bytes([head[8], head[9], head[10], head[11]]) as usize
+            }
+            v => {
+                return Err(bad(format!(
+                    "array '{name}': unsupported .npy format version {v}"
+                )))
+            }
+        };
+        if header_len > MAX_NPY_HEADER_BYTES {
+            return Err(bad(format!(
+                "array '{name}': .npy header claims {header_len} bytes (limit {MAX_NPY_HEADER_BYTES})"
+            )));
+        }
+    }
+    Ok(())
 }
 
 fn read_npy<R: std::io::Read>(npy: npyz::NpyFile<R>) -> Result<NdArray, String> {

@@ -46,6 +46,7 @@ pub fn uv_from_obj_bytes(
     num_vertices: usize,
 ) -> Result<UvLayout, BodyError> {
     let bad = |p: String| BodyError::invalid(origin, p);
+    check_face_indices(bytes).map_err(&bad)?;
     let opts = tobj::LoadOptions {
         triangulate: true,
         single_index: false,
@@ -162,4 +163,70 @@ pub fn uv_from_obj_bytes(
         face_island,
         num_islands: island_of.len(),
     })
+}
+
+/// Rejects face indices that point before the first element (0, or a negative
+/// relative index larger than the count so far): tobj 4.0.5 computes them with an
+/// unchecked subtraction (a fuzz finding, docs/fuzzing.md).
+fn check_face_indices(bytes: &[u8]) -> Result<(), String> {
+    let text = String::from_utf8_lossy(bytes);
+    let mut counts = [0i64; 3]; // v, vt, vn
+    for (ln, line) in text.lines().enumerate() {
+        let mut it = line.split_whitespace();
+        match it.next() {
+            Some("v") => counts[0] += 1,
+            Some("vt") => counts[1] += 1,
+            Some("vn") => counts[2] += 1,
+            Some("f") => {
+                for tok in it {
+                    for (slot, part) in tok.split('/').take(3).enumerate() {
+                        if part.is_empty() {
+                            continue;
+                        }
+                        let Ok(i) = part.parse::<i64>() else {
+                            return Err(format!("line {}: bad face index '{part}'", ln + 1));
+                        };
+                        if i == 0 || (i < 0 && -i > counts[slot]) {
+                            return Err(format!("line {}: face index {i} out of range", ln + 1));
+                        }
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod index_check_tests {
+    use super::*;
+
+    #[test]
+    fn indices_before_the_first_element_are_refused() {
+        let faces = [[0u32, 1, 2]];
+        for (text, want) in [
+            (
+                "v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nvt 0 0\nf 1/1/-11 2/1/1 3/1/1\n",
+                "-11",
+            ),
+            ("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/-2 2/1 3/1\n", "-2"),
+            (
+                "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 0/1 2/1 3/1\n",
+                "index 0",
+            ),
+            (
+                "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/x 2/1 3/1\n",
+                "bad face index",
+            ),
+        ] {
+            let e = uv_from_obj_bytes(text.as_bytes(), "uv.obj", &faces, 3).unwrap_err();
+            let msg = e.to_string();
+            assert!(msg.starts_with("uv.obj") && msg.contains(want), "{msg}");
+        }
+        // Valid relative indices still load.
+        let ok = "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nf -3/-3 -2/-2 -1/-1\n";
+        let uv = uv_from_obj_bytes(ok.as_bytes(), "uv.obj", &faces, 3).unwrap();
+        assert_eq!(uv.face_uvs.len(), 1);
+    }
 }

@@ -484,11 +484,9 @@ fn photo_without_a_person_and_nan_predictions() {
 }
 
 /// Fuzz finding (fuzz target `npz`): a .npy header length of 4 GiB makes npyz
-/// allocate 4 GiB before reading. Without a memory limit Linux hands out lazy zero
-/// pages and the load fails cleanly; under `ulimit -v` it aborts. Ignored until
-/// densebody-body's `smpl::read_npz` bounds header lengths before calling npyz.
+/// allocate 4 GiB before reading. Under `ulimit -v` that aborted the process;
+/// `smpl::read_npz` now bounds header lengths before calling npyz.
 #[test]
-#[ignore = "fails until densebody-body bounds .npy header lengths (fuzz finding, docs/fuzzing.md)"]
 fn npz_header_length_bomb_under_a_memory_limit() {
     let f = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/corpus/npz_header_len_4g.npz");
     let o = std::process::Command::new("sh")
