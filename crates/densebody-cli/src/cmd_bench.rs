@@ -87,14 +87,23 @@ fn reset_peak_rss() {
 }
 
 fn bench_net(a: NetArgs) -> anyhow::Result<()> {
+    let usage = |message: String| -> anyhow::Error {
+        densebody_cli::CliError {
+            code: densebody_cli::exit::USAGE,
+            message,
+        }
+        .into()
+    };
     if a.resolution == 0 || !a.resolution.is_multiple_of(32) {
-        anyhow::bail!(
+        return Err(usage(format!(
             "--resolution must be a positive multiple of 32, got {}",
             a.resolution
-        );
+        )));
     }
     if a.batch.is_empty() || a.batch.contains(&0) || a.reps == 0 {
-        anyhow::bail!("--batch needs positive sizes and --reps must be at least 1");
+        return Err(usage(
+            "--batch needs positive sizes and --reps must be at least 1".into(),
+        ));
     }
     let r = a.resolution;
     let threads = std::thread::available_parallelism()
