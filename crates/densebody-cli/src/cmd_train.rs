@@ -87,6 +87,10 @@ pub struct Args {
     /// Write the output weights in f16 (half the size).
     #[arg(long)]
     pub half: bool,
+    /// Start from these weights instead of a random initialisation (a fresh schedule;
+    /// e.g. the shipped assets/weights/densebody_default.safetensors on a new machine).
+    #[arg(long, value_name = "W.safetensors", conflicts_with = "resume")]
+    pub init: Option<PathBuf>,
     /// Stop after this step (checkpoint written, output not), as if the run were killed.
     #[arg(long, value_name = "STEP", hide = true)]
     pub stop_after: Option<u64>,
@@ -184,6 +188,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         stop_after: args.stop_after,
         procedural_only: args.procedural_only,
         half: args.half,
+        init: args.init.clone(),
     };
     let tty = std::io::stderr().is_terminal();
     let pb = if tty {

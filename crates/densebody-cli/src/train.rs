@@ -52,6 +52,9 @@ pub struct TrainOptions {
     /// Folder of the checkpoint (`ckpt.safetensors`) and the log (`train.jsonl`).
     pub run_dir: PathBuf,
     pub resume: Option<PathBuf>,
+    /// Start a fresh run from these network weights (e.g. the shipped ones) instead of
+    /// a random initialisation; ignored on resume.
+    pub init: Option<PathBuf>,
     /// Checkpoint at least this often (seconds of wall time).
     pub checkpoint_secs: f64,
     /// Also checkpoint every this many steps.
@@ -279,14 +282,30 @@ pub fn train(opts: &TrainOptions, progress: Progress<'_>) -> anyhow::Result<Trai
             if opts.batch == 0 || opts.steps == 0 {
                 anyhow::bail!("--batch and --steps must be at least 1");
             }
-            let net = DenseBodyNet::new(
-                NetConfig {
-                    resolution: opts.resolution,
-                    ..Default::default()
-                },
-                opts.seed,
-            )?;
+            let net = match &opts.init {
+                Some(w) => {
+                    let net = DenseBodyNet::load(w).map_err(bad_input)?;
+                    if net.cfg.resolution != opts.resolution {
+                        return Err(bad_input(format!(
+                            "{}: weights are for resolution {}, the run uses --resolution {}",
+                            w.display(),
+                            net.cfg.resolution,
+                            opts.resolution
+                        )));
+                    }
+                    tracing::info!("initialising from {}", w.display());
+                    net
+                }
+                None => DenseBodyNet::new(
+                    NetConfig {
+                        resolution: opts.resolution,
+                        ..Default::default()
+                    },
+                    opts.seed,
+                )?,
+            };
             let recipe = serde_json::json!({
+                "init": opts.init.as_ref().map(|p| p.display().to_string()),
                 "tv_lambda": opts.tv_lambda,
                 "joint_radius": opts.masks.joint_radius,
                 "joint_boost": opts.masks.joint_boost,

@@ -220,3 +220,57 @@ fn bad_inputs_are_reported_with_exit_codes() {
     let r = run(&["train", "--help"]);
     assert!(r.stdout.contains("Examples:"), "{}", r.stdout);
 }
+
+/// `--init` continues from trained weights (e.g. the shipped ones on a new machine):
+/// the first logged loss starts where the first run ended, not at a random start.
+#[test]
+fn init_starts_a_fresh_run_from_trained_weights() {
+    let a = tempfile::tempdir().unwrap();
+    let r = train(a.path(), &["--lr", "3e-3"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let first = log(a.path());
+    let w = a.path().join("w.safetensors");
+
+    let b = tempfile::tempdir().unwrap();
+    let r = train(b.path(), &["--init", s(&w)]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let second = log(b.path());
+    let step_loss = |l: &[(String, u64, u32, u32)], step: u64| {
+        l.iter()
+            .find(|x| x.0 == "step" && x.1 == step)
+            .map(|x| f32::from_bits(x.3))
+            .unwrap()
+    };
+    // Same seed, same first batch: from trained weights the loss is lower than from
+    // the random initialisation the first run started with.
+    assert!(
+        step_loss(&second, 1) < step_loss(&first, 1),
+        "init run {} vs random start {}",
+        step_loss(&second, 1),
+        step_loss(&first, 1)
+    );
+
+    // Weights of another resolution are refused, naming the file.
+    let c = tempfile::tempdir().unwrap();
+    let out = c.path().join("w.safetensors");
+    let r = run(&[
+        "train",
+        "--out",
+        s(&out),
+        "--run-dir",
+        s(c.path()),
+        "--init",
+        s(&w),
+        "--resolution",
+        "64",
+        "--steps",
+        "1",
+    ]);
+    assert_eq!(r.code, 3, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("w.safetensors") && r.stderr.contains("resolution"),
+        "{}",
+        r.stderr
+    );
+    assert!(!out.exists());
+}
