@@ -23,7 +23,9 @@ pub mod validate;
 
 pub use error::BodyError;
 pub use lbs::{Pose, Posed};
-pub use model::{BodyModel, JointSet, PoseDirs, Rig, SkinWeights, UvLayout, SMPL24_NAMES};
+pub use model::{
+    BodyModel, JointSet, PoseDirs, Rig, SkinWeights, UvLayout, SMPL24_NAMES, SMPL24_PARENTS,
+};
 
 /// The embedded default body model asset (converted from Anny 0.6.2, CC0 + Apache-2.0).
 pub const DEFAULT_ASSET: &[u8] = include_bytes!("../../../assets/body/anny_body.safetensors");

@@ -28,6 +28,35 @@ pub const SMPL24_NAMES: [&str; 24] = [
     "right_hand",
 ];
 
+/// Parent of each of the 24 SMPL-named joints (SMPL kinematic tree, index order
+/// of `SMPL24_NAMES`); the pelvis has none.
+pub const SMPL24_PARENTS: [Option<usize>; 24] = [
+    None,
+    Some(0),
+    Some(0),
+    Some(0),
+    Some(1),
+    Some(2),
+    Some(3),
+    Some(4),
+    Some(5),
+    Some(6),
+    Some(7),
+    Some(8),
+    Some(9),
+    Some(9),
+    Some(9),
+    Some(12),
+    Some(13),
+    Some(14),
+    Some(16),
+    Some(17),
+    Some(18),
+    Some(19),
+    Some(20),
+    Some(21),
+];
+
 /// A parametric body model: rest template, linear shape basis, rigs, UVs, parts.
 #[derive(Debug, Clone)]
 pub struct BodyModel {

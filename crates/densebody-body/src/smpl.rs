@@ -99,6 +99,10 @@ pub fn read_npz(bytes: &[u8], origin: &str) -> Result<SmplArrays, BodyError> {
 /// Largest `.npy` header accepted: numpy's own default limit is 10,000 bytes.
 pub const MAX_NPY_HEADER_BYTES: usize = 65_536;
 
+/// Deepest bracket nesting accepted in a `.npy` header (numpy writes 2: the dict and
+/// the shape tuple; structured dtypes need a few more).
+pub const MAX_NPY_HEADER_NESTING: i32 = 4;
+
 /// Checks every `.npy` member's declared header length before npyz reads it: npyz
 /// allocates the declared length up front, so a 300-byte file could ask for 4 GiB.
 fn check_npy_headers(bytes: &[u8], origin: &str) -> Result<(), BodyError> {
@@ -139,6 +143,33 @@ fn check_npy_headers(bytes: &[u8], origin: &str) -> Result<(), BodyError> {
             return Err(bad(format!(
                 "array '{name}': .npy header claims {header_len} bytes (limit {MAX_NPY_HEADER_BYTES})"
             )));
+        }
+        // The header is a flat Python dict with one shape tuple. npyz's parser takes
+        // time exponential in bracket nesting (a fuzz finding), so refuse deep nesting.
+        let start = if head[6] == 1 { 10 } else { 12 };
+        let mut header = head[start.min(got)..got].to_vec();
+        header.resize(header_len.max(header.len()), 0);
+        let have = got - start.min(got);
+        let mut filled = have.min(header_len);
+        while filled < header_len {
+            match entry.read(&mut header[filled..header_len]) {
+                Ok(0) => break,
+                Ok(n) => filled += n,
+                Err(e) => return Err(bad(format!("array '{name}': unreadable header: {e}"))),
+            }
+        }
+        let mut depth = 0i32;
+        for &c in &header[..filled] {
+            match c {
+                b'(' | b'[' | b'{' => depth += 1,
+                b')' | b']' | b'}' => depth -= 1,
+                _ => {}
+            }
+            if depth > MAX_NPY_HEADER_NESTING {
+                return Err(bad(format!(
+                    "array '{name}': malformed .npy header (brackets nested deeper than {MAX_NPY_HEADER_NESTING})"
+                )));
+            }
         }
     }
     Ok(())

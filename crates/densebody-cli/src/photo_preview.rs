@@ -12,34 +12,6 @@ use crate::photo::CropBox;
 /// Previews are drawn at most this many pixels on the longer side.
 const MAX_SIDE: u32 = 2048;
 
-/// Parent of each SMPL-24 joint (SMPL order, DESIGN.md); the root has none.
-const SMPL24_PARENTS: [Option<usize>; 24] = [
-    None,
-    Some(0),
-    Some(0),
-    Some(0),
-    Some(1),
-    Some(2),
-    Some(3),
-    Some(4),
-    Some(5),
-    Some(6),
-    Some(7),
-    Some(8),
-    Some(9),
-    Some(9),
-    Some(9),
-    Some(12),
-    Some(13),
-    Some(14),
-    Some(16),
-    Some(17),
-    Some(18),
-    Some(19),
-    Some(20),
-    Some(21),
-];
-
 const OUTLINE: Rgb<u8> = Rgb([40, 255, 80]);
 const BONE: Rgb<u8> = Rgb([255, 200, 0]);
 const JOINT: Rgb<u8> = Rgb([255, 40, 40]);
@@ -98,7 +70,7 @@ pub fn draw_preview(
     }
     let jp: Vec<(f64, f64)> = joints.iter().map(to_px).collect();
     let radius = (f64::from(pw.max(ph)) / 200.0).max(2.0);
-    for (j, parent) in SMPL24_PARENTS.iter().enumerate() {
+    for (j, parent) in densebody_body::SMPL24_PARENTS.iter().enumerate() {
         if let (Some(a), Some(b)) = (jp.get(j), parent.and_then(|p| jp.get(p))) {
             draw_line(&mut img, *a, *b, BONE);
         }

@@ -501,3 +501,20 @@ fn npz_header_length_bomb_under_a_memory_limit() {
     assert_eq!(o.status.code(), Some(3), "{stderr}");
     assert!(stderr.contains("npz_header_len_4g.npz"), "{stderr}");
 }
+
+/// Fuzz finding (fuzz target `npz`): a 219-byte .npy header with deeply nested
+/// brackets took npyz's header parser 0.6 s (28 s in the fuzz build), growing
+/// exponentially with depth. It is refused before npyz parses it.
+#[test]
+fn npz_deeply_nested_header_is_refused_quickly() {
+    let f = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/corpus/npz_nested_header.npz");
+    let o = std::process::Command::new(BIN)
+        .args(["model", "info", "--body"])
+        .arg(&f)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "{stderr}");
+    assert!(stderr.contains("npz_nested_header.npz"), "{stderr}");
+    assert!(stderr.contains("nested"), "{stderr}");
+}

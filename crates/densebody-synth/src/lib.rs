@@ -33,6 +33,6 @@ pub use camera::{Camera, Crop};
 pub use config::{Split, SynthConfig};
 pub use error::SynthError;
 pub use pose::{MotionClip, PoseSources, ProceduralPoses};
-pub use sample::{sample_crop_frame, Sample, SampleMeta, Synthesizer, Workspace, SMPL24_PARENTS};
+pub use sample::{sample_crop_frame, Sample, SampleMeta, Synthesizer, Workspace};
 pub use shard::{DatasetIndex, ShardReader, ShardWriter};
 pub use stream::SampleStream;

@@ -3,7 +3,8 @@
 //! a false-colour view of the map, so a person can check the ground truth.
 
 use crate::error::SynthError;
-use crate::sample::{Sample, SMPL24_PARENTS};
+use crate::sample::Sample;
+use densebody_body::SMPL24_PARENTS;
 use densebody_uvmap::CropFrame;
 use std::path::Path;
 
@@ -59,9 +60,9 @@ pub fn tile(sample: &Sample, frame: &CropFrame) -> image::RgbImage {
         }
     }
     let j = &sample.meta.joints_2d;
-    for (c, &p) in SMPL24_PARENTS.iter().enumerate() {
-        if p >= 0 {
-            line(&mut img, j[p as usize], j[c], [255, 255, 0]);
+    for (c, p) in SMPL24_PARENTS.iter().enumerate() {
+        if let Some(p) = *p {
+            line(&mut img, j[p], j[c], [255, 255, 0]);
         }
     }
     for (c, q) in j.iter().enumerate() {

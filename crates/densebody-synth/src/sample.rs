@@ -83,11 +83,6 @@ pub struct Synthesizer {
     poser: FastPoser,
 }
 
-/// Parents of the 24 SMPL-named joints (for drawing skeletons).
-pub const SMPL24_PARENTS: [i8; 24] = [
-    -1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21,
-];
-
 impl Synthesizer {
     /// Prepares a synthesizer. Clips must be retargeted to the rig of the model's
     /// 24 SMPL-named joints (their ground-truth joints come from that rig).

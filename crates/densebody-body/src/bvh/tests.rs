@@ -159,32 +159,7 @@ fn name_conventions() {
 
 /// A SMPL-named stick figure: T-pose when `arm_drop` is 0, arms lowered by `arm_drop` rad.
 fn stick(arm_drop: f64) -> TargetSkeleton {
-    let parents = [
-        None,
-        Some(0),
-        Some(0),
-        Some(0),
-        Some(1),
-        Some(2),
-        Some(3),
-        Some(4),
-        Some(5),
-        Some(6),
-        Some(7),
-        Some(8),
-        Some(9),
-        Some(9),
-        Some(9),
-        Some(12),
-        Some(13),
-        Some(14),
-        Some(16),
-        Some(17),
-        Some(18),
-        Some(19),
-        Some(20),
-        Some(21),
-    ];
+    let parents = crate::SMPL24_PARENTS;
     let mut heads = vec![Vector3::zeros(); 24];
     let (c, s) = (arm_drop.cos(), arm_drop.sin());
     let pos = |i: usize| -> Vector3<f64> {
