@@ -115,22 +115,24 @@ fn check_npy_headers(bytes: &[u8], origin: &str) -> Result<(), BodyError> {
             .by_index(i)
             .map_err(|e| bad(format!("zip entry {i}: {e}")))?;
         let name = entry.name().to_string();
-        // The preamble (10 or 12 bytes) and at most the largest header we accept.
-        let mut buf = Vec::new();
-        (&mut entry)
-            .take((12 + MAX_NPY_HEADER_BYTES) as u64)
-            .read_to_end(&mut buf)
-            .map_err(|e| bad(format!("array '{name}': unreadable data: {e}")))?;
-        if buf.len() < 10 || &buf[..6] != b"\x93NUMPY" {
+        let mut head = [0u8; 12];
+        let mut got = 0;
+        while got < head.len() {
+            match entry.read(&mut head[got..]) {
+                Ok(0) => break,
+                Ok(n) => got += n,
+                Err(e) => return Err(bad(format!("array '{name}': unreadable data: {e}"))),
+            }
+        }
+        if got < 10 || &head[..6] != b"\x93NUMPY" {
             // Not an .npy member: npyz reports it if the member is one we need.
             continue;
         }
-        let (header_len, start) = match buf[6] {
-            1 => (u16::from_le_bytes([buf[8], buf[9]]) as usize, 10),
-            2 | 3 if buf.len() >= 12 => (
-                u32::from_le_bytes([buf[8], buf[9], buf[10], buf[11]]) as usize,
-                12,
-            ),
+        let header_len = match head[6] {
+            1 => u16::from_le_bytes([head[8], head[9]]) as usize,
+            2 | 3 if got >= 12 => {
+                u32::from_le_bytes([head[8], head[9], head[10], head[11]]) as usize
+            }
             v => {
                 return Err(bad(format!(
                     "array '{name}': unsupported .npy format version {v}"
@@ -144,9 +146,20 @@ fn check_npy_headers(bytes: &[u8], origin: &str) -> Result<(), BodyError> {
         }
         // The header is a flat Python dict with one shape tuple. npyz's parser takes
         // time exponential in bracket nesting (a fuzz finding), so refuse deep nesting.
-        let header = &buf[start..buf.len().min(start + header_len)];
+        let start = if head[6] == 1 { 10 } else { 12 };
+        let mut header = head[start.min(got)..got].to_vec();
+        header.resize(header_len.max(header.len()), 0);
+        let have = got - start.min(got);
+        let mut filled = have.min(header_len);
+        while filled < header_len {
+            match entry.read(&mut header[filled..header_len]) {
+                Ok(0) => break,
+                Ok(n) => filled += n,
+                Err(e) => return Err(bad(format!("array '{name}': unreadable header: {e}"))),
+            }
+        }
         let mut depth = 0i32;
-        for &c in header {
+        for &c in &header[..filled] {
             match c {
                 b'(' | b'[' | b'{' => depth += 1,
                 b')' | b']' | b'}' => depth -= 1,
