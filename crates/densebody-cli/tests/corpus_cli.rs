@@ -516,5 +516,5 @@ fn npz_deeply_nested_header_is_refused_quickly() {
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(3), "{stderr}");
     assert!(stderr.contains("npz_nested_header.npz"), "{stderr}");
-    assert!(stderr.contains("nested"), "{stderr}");
+    assert!(stderr.contains("nested deeper than"), "{stderr}");
 }
