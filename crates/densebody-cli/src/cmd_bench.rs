@@ -45,12 +45,71 @@ struct NetArgs {
     /// Print one JSON object per batch size.
     #[arg(long)]
     json: bool,
+    /// Also print a per-layer time table (mean over the timed repeats), sorted in
+    /// execution order, with GFLOP/s of every conv.
+    #[arg(long)]
+    profile: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.what {
         What::Net(a) => bench_net(a),
     }
+}
+
+fn scope(name: &'static str) -> Option<densebody_net::profile::Scope> {
+    densebody_net::profile::scope(|| (name.to_string(), 0.0))
+}
+
+/// Per-layer table: records with the same name in the same position of every
+/// repeat are summed (mean per repeat), in first-seen order; plus the untimed rest.
+fn profile_table(recs: &[densebody_net::profile::Record], reps: usize, times: &[f64]) -> String {
+    use std::fmt::Write;
+    let mut order: Vec<(String, f64, f64, usize)> = Vec::new();
+    for r in recs {
+        match order.iter_mut().find(|o| o.0 == r.name) {
+            Some(o) => {
+                o.1 += r.secs;
+                o.2 += r.flops;
+                o.3 += 1;
+            }
+            None => order.push((r.name.clone(), r.secs, r.flops, 1)),
+        }
+    }
+    let reps = reps.max(1) as f64;
+    let total: f64 = times.iter().sum::<f64>() / reps;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{:>9} {:>6} {:>8} {:>4}  layer",
+        "ms/rep", "share", "GFLOP/s", "x"
+    );
+    let mut timed = 0.0;
+    for (name, secs, flops, count) in &order {
+        let ms = secs / reps * 1e3;
+        timed += secs / reps;
+        let gf = if *flops > 0.0 {
+            format!("{:8.1}", flops / secs / 1e9)
+        } else {
+            format!("{:>8}", "")
+        };
+        let _ = writeln!(
+            s,
+            "{ms:9.2} {:5.1}% {gf} {:4}  {name}",
+            100.0 * secs / reps / total,
+            (*count as f64 / reps).round()
+        );
+    }
+    let _ = writeln!(
+        s,
+        "{:9.2} {:5.1}% {:>8} {:>4}  (untimed rest)\n{:9.2} 100.0%                total per repeat",
+        (total - timed) * 1e3,
+        100.0 * (total - timed) / total,
+        "",
+        "",
+        total * 1e3
+    );
+    s
 }
 
 /// Deterministic pseudo-random input in [-1, 1).
@@ -134,20 +193,28 @@ fn bench_net(a: NetArgs) -> anyhow::Result<()> {
         let mode = if a.train { "train" } else { "infer" };
         pb.set_message(format!("{mode} batch {n}"));
         let mut times = Vec::with_capacity(a.reps);
+        let _ = densebody_net::profile::take();
         if a.train {
             let target = input(n, r, 2);
             let mut adam = Adam::new(1e-4);
             let mut grad = Tensor::zeros(n, r, r, 3);
             for i in 0..a.warmup + a.reps {
+                densebody_net::profile::enable(a.profile && i >= a.warmup);
                 let t0 = Instant::now();
+                let t = scope("zero_grad");
                 net.zero_grad();
+                drop(t);
                 let y = net.forward_train(&x)?;
+                let t = scope("mse grad");
                 let scale = 2.0 / y.len() as f32;
                 for ((g, y), t) in grad.data.iter_mut().zip(&y.data).zip(&target.data) {
                     *g = scale * (y - t);
                 }
+                drop(t);
                 net.backward(&grad)?;
+                let t = scope("adam");
                 adam.step(&mut net.params_and_grads())?;
+                drop(t);
                 if i >= a.warmup {
                     times.push(t0.elapsed().as_secs_f64());
                 }
@@ -157,6 +224,7 @@ fn bench_net(a: NetArgs) -> anyhow::Result<()> {
             let inf = net.to_inference();
             drop(net);
             for i in 0..a.warmup + a.reps {
+                densebody_net::profile::enable(a.profile && i >= a.warmup);
                 let t0 = Instant::now();
                 let y = inf.run(&x)?;
                 std::hint::black_box(&y);
@@ -165,6 +233,11 @@ fn bench_net(a: NetArgs) -> anyhow::Result<()> {
                 }
                 pb.inc(1);
             }
+        }
+        densebody_net::profile::enable(false);
+        if a.profile {
+            let table = profile_table(&densebody_net::profile::take(), a.reps, &times);
+            pb.suspend(|| eprint!("{table}"));
         }
         let mut sorted = times.clone();
         sorted.sort_by(f64::total_cmp);

@@ -2,7 +2,7 @@
 //! fused into the GEMM epilogue, activations in a few reused ping-pong buffers.
 
 use crate::kernels::conv::{self, ConvGeom, Epilogue, Workspace};
-use crate::kernels::{pool, upsample};
+use crate::kernels::{pool, upconv, upsample};
 use crate::layers::{BatchNorm2d, Conv2d, UpsampleMode};
 use crate::net::DenseBodyNet;
 use crate::tensor::Tensor;
@@ -20,6 +20,8 @@ struct FConv {
     w: Vec<f32>,
     b: Vec<f32>,
     relu: bool,
+    /// Phase weights when this is a nearest-x2 3x3 conv (`kernels::upconv`).
+    wc: Option<Vec<f32>>,
 }
 
 impl FConv {
@@ -39,7 +41,15 @@ impl FConv {
                 b[o] = b[o] * scale[o] + shift[o];
             }
         }
+        let upconv = conv::ConvGeom::new(1, 1, 1, c.cin, c.cout, c.k, c.stride, c.pad, c.up)
+            .is_some_and(|g| upconv::applies(&g));
+        let wc = upconv.then(|| {
+            let mut wc = Vec::new();
+            upconv::combine_weights(&w, c.cin, c.cout, &mut wc);
+            wc
+        });
         FConv {
+            wc,
             cin: c.cin,
             cout: c.cout,
             k: c.k,
@@ -83,7 +93,12 @@ impl FConv {
             residual: residual.map(|r| r.data.as_slice()),
             relu: self.relu,
         };
-        conv::conv_forward(&g, &x.data, &self.w, &ep, &mut out.data, ws);
+        match &self.wc {
+            Some(wc) if upconv::applies(&g) => {
+                upconv::forward(&g, &x.data, wc, &ep, &mut out.data, ws)
+            }
+            _ => conv::conv_forward(&g, &x.data, &self.w, &ep, &mut out.data, ws),
+        }
         Ok(())
     }
 }
@@ -157,7 +172,10 @@ impl InferNet {
             }
         };
         b.resize(a.n, ho, wo, a.c);
+        let t =
+            crate::profile::scope(|| (format!("pool fwd {}", crate::layers::shape_label(a)), 0.0));
         pool::maxpool_forward(&a.data, a.n, a.h, a.w, a.c, 3, 2, 1, &mut b.data, None);
+        drop(t);
         // Invariant: the current activation is in `b`.
         for blk in &self.blocks {
             blk.c1.run(b, c, None, ws)?;

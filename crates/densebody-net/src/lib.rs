@@ -46,6 +46,7 @@ pub mod layers;
 pub mod loss;
 pub mod net;
 pub mod optim;
+pub mod profile;
 pub mod schedule;
 pub mod tensor;
 pub mod weights;

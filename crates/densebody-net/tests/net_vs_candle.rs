@@ -408,3 +408,27 @@ fn adam_reduces_a_regression_loss() {
     ps.pop();
     assert!(adam.step(&mut ps).is_err());
 }
+
+/// The shipped default weights through the folded fast path (every kernel the
+/// product runs: upconv decoder, direct head) agree with the f64 candle reference.
+#[test]
+fn shipped_weights_infer_like_the_reference() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../assets/weights/densebody_default.safetensors");
+    if !path.is_file() {
+        eprintln!("skipped: {} is not there", path.display());
+        return;
+    }
+    let net = DenseBodyNet::load(&path).unwrap();
+    for (n, h, w) in [(1, 64, 96), (2, 64, 64)] {
+        let x = randn(n, h, w, 3, 11);
+        let y = net.infer(&x).unwrap();
+        let yc = Ref::new(&net).forward(&to_candle(&x).to_dtype(DType::F64).unwrap(), false);
+        assert_close(
+            &format!("shipped weights, {n}x{h}x{w}"),
+            &y.data,
+            &from_candle(&yc.to_dtype(DType::F32).unwrap()).data,
+            1e-4,
+        );
+    }
+}

@@ -116,6 +116,21 @@ fn conv_banded_shapes_match_candle() {
     check_conv(2, 32, 32, 32, 16, 3, 1, 1, 2, false, 130); // last decoder stage
 }
 
+/// Nearest x2 + 3x3/1/1 runs through `kernels::upconv` (phase decomposition on the
+/// low-resolution grid); other upsampling convs keep the generic fused im2col.
+#[test]
+fn upsampling_conv_matches_candle() {
+    check_conv(1, 1, 1, 3, 5, 3, 1, 1, 2, false, 200); // 1x1 input: all border
+    check_conv(1, 3, 7, 5, 9, 3, 1, 1, 2, true, 210); // odd, non-square, bias
+    check_conv(4, 2, 3, 16, 3, 3, 1, 1, 2, false, 220); // batch 4, 3 outputs
+    check_conv(1, 50, 47, 4, 5, 3, 1, 1, 2, false, 230); // banded, batch 1
+    check_conv(3, 30, 22, 6, 7, 3, 1, 1, 2, true, 240); // banded, batch 3
+    check_conv(2, 8, 8, 64, 32, 3, 1, 1, 2, false, 250); // wide channels
+    check_conv(1, 5, 6, 3, 4, 3, 1, 0, 2, false, 260); // pad 0: generic path
+    check_conv(2, 4, 5, 3, 4, 1, 1, 0, 2, false, 270); // 1x1 kernel: generic path
+    check_conv(1, 6, 5, 3, 4, 3, 2, 1, 2, false, 280); // stride 2: generic path
+}
+
 #[test]
 fn conv_rejects_bad_input() {
     let mut conv = Conv2d::new(4, 4, 3, 1, 0, 1, false, &mut rng(1));

@@ -76,6 +76,13 @@ impl ConvGeom {
     pub fn macs(&self) -> u64 {
         (self.rows() * self.kdim() * self.cout) as u64
     }
+    /// Short description for profiles.
+    pub fn label(&self) -> String {
+        format!(
+            "{}x{} {}->{} s{} up{} {}x{} n{}",
+            self.k, self.k, self.cin, self.cout, self.stride, self.up, self.ho, self.wo, self.n
+        )
+    }
     fn is_pointwise(&self) -> bool {
         self.k == 1 && self.stride == 1 && self.pad == 0 && self.up == 1
     }
@@ -84,14 +91,20 @@ impl ConvGeom {
 /// Per-worker reusable buffers.
 #[derive(Default)]
 pub struct ThreadBufs {
-    a: Vec<f32>,
-    d: Vec<f32>,
-    gw: Vec<f32>,
+    pub(crate) a: Vec<f32>,
+    pub(crate) d: Vec<f32>,
+    pub(crate) gw: Vec<f32>,
+    /// GEMM result / output gradient in patch layout (`upconv`).
+    pub(crate) z: Vec<f32>,
 }
 
 /// Scratch shared by all layers of a network: one set of buffers per worker.
 pub struct Workspace {
-    bufs: Vec<ThreadBufs>,
+    pub(crate) bufs: Vec<ThreadBufs>,
+    /// Phase weights of an upsampling conv run through the generic entry points.
+    pub(crate) wc: Vec<f32>,
+    /// Phase-weight gradient of an upsampling conv.
+    pub(crate) wc_grad: Vec<f32>,
 }
 
 impl Default for Workspace {
@@ -104,14 +117,17 @@ impl Workspace {
     pub fn new() -> Self {
         Workspace {
             bufs: (0..threads()).map(|_| ThreadBufs::default()).collect(),
+            wc: Vec::new(),
+            wc_grad: Vec::new(),
         }
     }
     /// Bytes currently held.
     pub fn bytes(&self) -> usize {
         self.bufs
             .iter()
-            .map(|b| 4 * (b.a.capacity() + b.d.capacity() + b.gw.capacity()))
-            .sum()
+            .map(|b| 4 * (b.a.capacity() + b.d.capacity() + b.gw.capacity() + b.z.capacity()))
+            .sum::<usize>()
+            + 4 * (self.wc.capacity() + self.wc_grad.capacity())
     }
 }
 
@@ -417,6 +433,12 @@ pub fn conv_forward(
     y: &mut [f32],
     ws: &mut Workspace,
 ) {
+    // upconv records its own time.
+    let _t = (!super::upconv::applies(g))
+        .then(|| {
+            crate::profile::scope(|| (format!("conv fwd {}", g.label()), 2.0 * g.macs() as f64))
+        })
+        .flatten();
     let kd = g.kdim();
     check_len("input", x.len(), g.n * g.h * g.w * g.cin);
     check_len("weight", w.len(), kd * g.cout);
@@ -426,6 +448,13 @@ pub fn conv_forward(
     }
     if let Some(r) = ep.residual {
         check_len("residual", r.len(), y.len());
+    }
+    if super::upconv::applies(g) {
+        let mut wc = std::mem::take(&mut ws.wc);
+        super::upconv::combine_weights(w, g.cin, g.cout, &mut wc);
+        super::upconv::forward(g, x, &wc, ep, y, ws);
+        ws.wc = wc;
+        return;
     }
     if g.is_pointwise() {
         gemm(
@@ -442,6 +471,13 @@ pub fn conv_forward(
         y.par_chunks_mut(g.cout * 256)
             .enumerate()
             .for_each(|(i, t)| ep.apply(t, i * g.cout * 256, g.cout));
+        return;
+    }
+    if super::tiny::applies(g) && ep.residual.is_none() {
+        super::tiny::forward(g, x, w, ep.bias, y);
+        if ep.relu {
+            super::par::map_inplace(y, |v| v.max(0.0));
+        }
         return;
     }
     if use_full(g) {
@@ -481,6 +517,14 @@ pub fn conv_backward(
     gx: Option<&mut [f32]>,
     ws: &mut Workspace,
 ) {
+    let _t = (!super::upconv::applies(g))
+        .then(|| {
+            crate::profile::scope(|| {
+                let f = if gx.is_some() { 4.0 } else { 2.0 };
+                (format!("conv bwd {}", g.label()), f * g.macs() as f64)
+            })
+        })
+        .flatten();
     let kd = g.kdim();
     check_len("input", x.len(), g.n * g.h * g.w * g.cin);
     check_len("weight", w.len(), kd * g.cout);
@@ -493,6 +537,13 @@ pub fn conv_backward(
     }
     if let Some(gx) = &gx {
         check_len("input grad", gx.len(), x.len());
+    }
+    if super::upconv::applies(g) {
+        let mut wc = std::mem::take(&mut ws.wc);
+        super::upconv::combine_weights(w, g.cin, g.cout, &mut wc);
+        super::upconv::backward(g, x, &wc, gy, gw, gx, ws);
+        ws.wc = wc;
+        return;
     }
     if g.is_pointwise() {
         gemm(
@@ -519,6 +570,10 @@ pub fn conv_backward(
                 true,
             );
         }
+        return;
+    }
+    if super::tiny::applies(g) {
+        super::tiny::backward(g, x, w, gy, gw, gx);
         return;
     }
     if use_full(g) {

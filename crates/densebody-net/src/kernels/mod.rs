@@ -7,5 +7,7 @@ pub mod conv;
 pub mod gemm;
 pub mod par;
 pub mod pool;
+pub mod tiny;
 pub mod ukernel;
+pub mod upconv;
 pub mod upsample;

@@ -75,3 +75,9 @@ pub fn zip_inplace(y: &mut [f32], x: &[f32], f: impl Fn(f32, f32) -> f32 + Sync)
 pub fn zero(y: &mut [f32]) {
     y.par_chunks_mut(CHUNK).for_each(|c| c.fill(0.0));
 }
+
+/// `y[i] = f(y[i])` in parallel.
+pub fn map_inplace(y: &mut [f32], f: impl Fn(f32) -> f32 + Sync) {
+    y.par_chunks_mut(CHUNK)
+        .for_each(|c| c.iter_mut().for_each(|v| *v = f(*v)));
+}

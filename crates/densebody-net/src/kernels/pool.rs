@@ -30,61 +30,61 @@ pub fn maxpool_forward(
     let wo = pool_out(w, k, stride, pad).expect("pool window larger than input");
     assert_eq!(x.len(), n * h * w * c);
     assert_eq!(y.len(), n * ho * wo * c);
-    let one = |b: usize, yi: &mut [f32], mut ii: Option<&mut [u32]>| {
+    // One task per output row (batch 1 still uses every worker); the channel loops
+    // are branch-free selects so they vectorise.
+    let row = |r: usize, yr: &mut [f32], mut ir: Option<&mut [u32]>| {
+        let (b, oh) = (r / ho, r % ho);
         let xi = &x[b * h * w * c..(b + 1) * h * w * c];
-        for oh in 0..ho {
-            for ow in 0..wo {
-                let o = (oh * wo + ow) * c;
-                let yr = &mut yi[o..o + c];
-                yr.fill(f32::NEG_INFINITY);
-                let mut ir = ii.as_deref_mut().map(|v| &mut v[o..o + c]);
-                if let Some(ir) = ir.as_deref_mut() {
-                    ir.fill(0);
+        yr.fill(f32::NEG_INFINITY);
+        if let Some(ir) = ir.as_deref_mut() {
+            ir.fill(0);
+        }
+        for ow in 0..wo {
+            let yo = &mut yr[ow * c..(ow + 1) * c];
+            let mut io = ir.as_deref_mut().map(|v| &mut v[ow * c..(ow + 1) * c]);
+            for ki in 0..k {
+                let ih = (oh * stride + ki) as isize - pad as isize;
+                if ih < 0 || ih >= h as isize {
+                    continue;
                 }
-                for ki in 0..k {
-                    let ih = (oh * stride + ki) as isize - pad as isize;
-                    if ih < 0 || ih >= h as isize {
+                for kj in 0..k {
+                    let iw = (ow * stride + kj) as isize - pad as isize;
+                    if iw < 0 || iw >= w as isize {
                         continue;
                     }
-                    for kj in 0..k {
-                        let iw = (ow * stride + kj) as isize - pad as isize;
-                        if iw < 0 || iw >= w as isize {
-                            continue;
-                        }
-                        let s = (ih as usize * w + iw as usize) * c;
-                        let xr = &xi[s..s + c];
-                        match ir.as_deref_mut() {
-                            Some(ir) => {
-                                for ch in 0..c {
-                                    // NaN-propagating like PyTorch: a NaN always wins.
-                                    if xr[ch] > yr[ch] || xr[ch].is_nan() {
-                                        yr[ch] = xr[ch];
-                                        ir[ch] = (s + ch) as u32;
-                                    }
-                                }
+                    let s = (ih as usize * w + iw as usize) * c;
+                    let xr = &xi[s..s + c];
+                    match io.as_deref_mut() {
+                        Some(io) => {
+                            for ((y, i), (ch, &v)) in
+                                yo.iter_mut().zip(io.iter_mut()).zip(xr.iter().enumerate())
+                            {
+                                // NaN-propagating like PyTorch: a NaN always wins.
+                                let take = v > *y || v.is_nan();
+                                *y = if take { v } else { *y };
+                                *i = if take { (s + ch) as u32 } else { *i };
                             }
-                            None => yr.iter_mut().zip(xr).for_each(|(y, &v)| {
-                                if v > *y || v.is_nan() {
-                                    *y = v
-                                }
-                            }),
                         }
+                        None => yo.iter_mut().zip(xr).for_each(|(y, &v)| {
+                            let take = v > *y || v.is_nan();
+                            *y = if take { v } else { *y };
+                        }),
                     }
                 }
             }
         }
     };
-    let per_out = ho * wo * c;
+    let per_row = wo * c;
     match idx {
         Some(idx) => y
-            .par_chunks_mut(per_out)
-            .zip(idx.par_chunks_mut(per_out))
+            .par_chunks_mut(per_row)
+            .zip(idx.par_chunks_mut(per_row))
             .enumerate()
-            .for_each(|(b, (yi, ii))| one(b, yi, Some(ii))),
+            .for_each(|(r, (yr, ir))| row(r, yr, Some(ir))),
         None => y
-            .par_chunks_mut(per_out)
+            .par_chunks_mut(per_row)
             .enumerate()
-            .for_each(|(b, yi)| one(b, yi, None)),
+            .for_each(|(r, yr)| row(r, yr, None)),
     }
 }
 

@@ -62,6 +62,7 @@ impl BasicBlock {
         if sc.shape() != self.bn2.out.shape() {
             return Err(NetError::Shape("residual shapes differ".into()));
         }
+        let _t = crate::profile::scope(|| (format!("add+relu {}", super::shape_label(x)), 0.0));
         let y = &self.bn2.out;
         self.out.resize(y.n, y.h, y.w, y.c);
         self.out.data.copy_from_slice(&y.data);
@@ -81,6 +82,7 @@ impl BasicBlock {
             return Err(NetError::Shape("block gradient has the wrong shape".into()));
         }
         let (n, h, w, c) = gy.shape();
+        let t = crate::profile::scope(|| (format!("relu bwd {}", super::shape_label(gy)), 0.0));
         self.g_sum.resize(n, h, w, c);
         // Through the final ReLU.
         self.g_sum.data.copy_from_slice(&gy.data);
@@ -91,6 +93,7 @@ impl BasicBlock {
                 0.0
             }
         });
+        drop(t);
         self.bn2
             .backward(&self.conv2.out, &self.g_sum, &mut self.g_a)?;
         self.conv2
@@ -102,9 +105,15 @@ impl BasicBlock {
             Some((dc, db)) => {
                 db.backward(&dc.out, &self.g_sum, &mut self.g_a)?;
                 dc.backward(x, &self.g_a, Some(&mut self.g_b), ws)?;
+                let _t =
+                    crate::profile::scope(|| (format!("grad add {}", super::shape_label(x)), 0.0));
                 par::zip_inplace(&mut gx.data, &self.g_b.data, |a, b| a + b);
             }
-            None => par::zip_inplace(&mut gx.data, &self.g_sum.data, |a, b| a + b),
+            None => {
+                let _t =
+                    crate::profile::scope(|| (format!("grad add {}", super::shape_label(x)), 0.0));
+                par::zip_inplace(&mut gx.data, &self.g_sum.data, |a, b| a + b)
+            }
         }
         Ok(())
     }

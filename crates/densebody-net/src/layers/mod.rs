@@ -198,6 +198,11 @@ impl Conv2d {
     }
 }
 
+/// `HxWxC nN` for profiles.
+pub(crate) fn shape_label(x: &Tensor) -> String {
+    format!("{}x{}x{} n{}", x.h, x.w, x.c, x.n)
+}
+
 /// HWIO (`K x Cout`) to OIHW.
 pub fn hwio_to_oihw(w: &[f32], co: usize, ci: usize, k: usize) -> Vec<f32> {
     let mut o_ = vec![0.0; w.len()];
@@ -257,6 +262,7 @@ impl BatchNorm2d {
                 x.c
             )));
         }
+        let _t = crate::profile::scope(|| (format!("bn fwd {}", shape_label(x)), 0.0));
         self.out.resize(x.n, x.h, x.w, x.c);
         let (mean, invstd, var) = bn::bn_train_forward(
             &x.data,
@@ -287,6 +293,7 @@ impl BatchNorm2d {
                 "batch norm backward without a matching forward".into(),
             ));
         }
+        let _t = crate::profile::scope(|| (format!("bn bwd {}", shape_label(x)), 0.0));
         gx.resize(x.n, x.h, x.w, x.c);
         bn::bn_train_backward(
             &x.data,
@@ -363,6 +370,7 @@ impl MaxPool2d {
     }
 
     pub fn forward(&mut self, x: &Tensor) -> Result<(), NetError> {
+        let _t = crate::profile::scope(|| (format!("pool fwd {}", shape_label(x)), 0.0));
         let (ho, wo) = self.out_size(x.h, x.w)?;
         self.out.resize(x.n, ho, wo, x.c);
         self.idx.resize(self.out.len(), 0);
@@ -387,6 +395,7 @@ impl MaxPool2d {
                 "max-pool backward without a matching forward".into(),
             ));
         }
+        let _t = crate::profile::scope(|| (format!("pool bwd {}", shape_label(x)), 0.0));
         gx.resize(x.n, x.h, x.w, x.c);
         pool::maxpool_backward(&gy.data, &self.idx, x.n, x.h * x.w * x.c, &mut gx.data);
         Ok(())

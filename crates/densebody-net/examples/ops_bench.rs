@@ -1,0 +1,46 @@
+//! Times the memory-bound ops (max-pool, batch norm) on the network's training
+//! shapes: `cargo run --release -p densebody-net --example ops_bench`.
+use densebody_net::kernels::{bn, pool};
+use std::time::Instant;
+
+fn time(mut f: impl FnMut()) -> f64 {
+    let mut best = f64::MAX;
+    for _ in 0..10 {
+        let t = Instant::now();
+        f();
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    best * 1e3
+}
+
+fn main() {
+    let (n, h, w, c) = (16, 64, 64, 64);
+    let x: Vec<f32> = (0..n * h * w * c)
+        .map(|i| ((i * 7919) % 101) as f32 * 0.01 - 0.5)
+        .collect();
+    let mut y = vec![0f32; n * 32 * 32 * c];
+    let mut idx = vec![0u32; y.len()];
+    let t = time(|| pool::maxpool_forward(&x, n, h, w, c, 3, 2, 1, &mut y, Some(&mut idx)));
+    println!("pool fwd+idx {h}x{w}x{c} n{n}: {t:.2} ms");
+    let t = time(|| pool::maxpool_forward(&x, n, h, w, c, 3, 2, 1, &mut y, None));
+    println!("pool fwd     {h}x{w}x{c} n{n}: {t:.2} ms");
+    for (h, c) in [(64, 64), (128, 16)] {
+        let x: Vec<f32> = (0..n * h * h * c)
+            .map(|i| ((i * 7919) % 101) as f32 * 0.01 - 0.5)
+            .collect();
+        let mut y = vec![0f32; x.len()];
+        let mut gx = vec![0f32; x.len()];
+        let g = vec![1f32; c];
+        let b = vec![0f32; c];
+        let (mut gg, mut gb) = (vec![0f32; c], vec![0f32; c]);
+        let mut st = (vec![], vec![], vec![]);
+        let t = time(|| st = bn::bn_train_forward(&x, &mut y, &g, &b, 1e-5, true));
+        println!("bn fwd {h}x{h}x{c} n{n}: {t:.2} ms");
+        let t = time(|| {
+            bn::bn_train_backward(
+                &x, &y, &x, &g, &st.0, &st.1, true, &mut gx, &mut gg, &mut gb,
+            )
+        });
+        println!("bn bwd {h}x{h}x{c} n{n}: {t:.2} ms");
+    }
+}
