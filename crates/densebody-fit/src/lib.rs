@@ -23,6 +23,7 @@ mod normal;
 mod prepared;
 mod result;
 mod solve;
+mod surface;
 pub mod synthetic;
 pub mod testing;
 
@@ -261,6 +262,7 @@ pub fn fit_vertices_prepared(
             slot: i as u32,
             target: targets[v as usize],
             weight: w[v as usize] as f32,
+            normal: [0.0; 3],
         })
         .collect();
     let t_init = t0.elapsed();

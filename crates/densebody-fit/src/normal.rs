@@ -108,8 +108,25 @@ impl Layout {
                             &grp.map,
                             &mut sc,
                         );
-                        for q in 0..3 {
-                            r[3 * k + q] = (y[q] - c.target[q]) * w;
+                        if c.is_plane() {
+                            // Point-to-plane: row 0 = n^T J, the other two rows zero.
+                            let n3 = c.normal;
+                            let blk = &mut a[3 * k * nc..3 * (k + 1) * nc];
+                            for j in 0..nc {
+                                let v =
+                                    n3[0] * blk[j] + n3[1] * blk[nc + j] + n3[2] * blk[2 * nc + j];
+                                blk[j] = v;
+                                blk[nc + j] = 0.0;
+                                blk[2 * nc + j] = 0.0;
+                            }
+                            r[3 * k] =
+                                (0..3).map(|q| (y[q] - c.target[q]) * n3[q]).sum::<f32>() * w;
+                            r[3 * k + 1] = 0.0;
+                            r[3 * k + 2] = 0.0;
+                        } else {
+                            for q in 0..3 {
+                                r[3 * k + q] = (y[q] - c.target[q]) * w;
+                            }
                         }
                     }
                     // f64 products: J^T J squares J's condition number, and near-redundant

@@ -8,12 +8,21 @@ use crate::Robust;
 use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector3};
 use rayon::prelude::*;
 
-/// One residual: slot `slot` of the vertex set should land on `target` (input frame).
+/// One residual: slot `slot` of the vertex set should land on `target` (input frame),
+/// or, with a non-zero unit `normal`, on the plane through `target` normal to it
+/// (point-to-plane: one scalar residual, free to slide along the surface).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Corr {
     pub slot: u32,
     pub target: [f32; 3],
     pub weight: f32,
+    pub normal: [f32; 3],
+}
+
+impl Corr {
+    pub fn is_plane(&self) -> bool {
+        self.normal != [0.0; 3]
+    }
 }
 
 /// Solver settings (priors are in metres^2 per unit, see `FitOptions`).
@@ -44,7 +53,14 @@ pub(crate) struct SolveStats {
 
 fn residual_norms(fm: &FitModel, set: &VertexSet, fr: &Frame, corr: &[Corr]) -> Vec<f32> {
     corr.par_iter()
-        .map(|c| (pose_input(fm, set, fr, c.slot as usize) - Vector3::from(c.target)).norm())
+        .map(|c| {
+            let d = pose_input(fm, set, fr, c.slot as usize) - Vector3::from(c.target);
+            if c.is_plane() {
+                d.dot(&Vector3::from(c.normal)).abs()
+            } else {
+                d.norm()
+            }
+        })
         .collect()
 }
 
@@ -244,7 +260,6 @@ pub(crate) fn solve(
                 continue;
             };
             let mut d = -ch.solve(&g);
-            // Trust region on joint rotations: no joint turns by more than 0.5 rad a step.
             // Trust region on joint rotations: no joint turns by more than 0.5 rad a step.
             for c in 0..nj {
                 let nrm = d.rows(4 + 3 * c, 3).norm();
