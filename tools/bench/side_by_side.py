@@ -5,6 +5,9 @@ same machine load. Prints min / median per framework and the ratios.
 
 usage: python3 tools/bench/side_by_side.py [--torch-python PY] [--densebody BIN]
            [--reps N] [--train-reps N] [--skip-train] [--onnx] [--json OUT]
+           [--threads N] [--cases infer,train128,...]
+--threads N runs both frameworks with N threads (RAYON_NUM_THREADS for ours, the
+reference through tools/bench/torch_threads.py); the default is the reference's 2.
 The torch interpreter needs torch (and onnxruntime for --onnx); default
 /tmp/annyenv/bin/python. The densebody binary defaults to target/release/densebody.
 Ratios are densebody time / torch time (< 1 means densebody is faster).
@@ -15,9 +18,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 TORCH_REF = os.path.join(os.path.dirname(ROOT), "shared", "bench", "torch_reference.py")
 
 
-def results(cmd):
+def results(cmd, env=None):
     load = os.getloadavg()[0]
-    p = subprocess.run(cmd, capture_output=True, text=True)
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if p.returncode != 0:
         sys.exit(f"command failed ({p.returncode}): {' '.join(cmd)}\n{p.stderr[-2000:]}")
     out = []
@@ -34,17 +37,26 @@ def results(cmd):
     return out
 
 
+THREADS = None
+
+
 def ours(binary, mode, res, batch, reps):
     cmd = [binary, "bench", "net", "--resolution", str(res), "--batch", str(batch), "--reps", str(reps), "--json"]
     if mode == "train":
         cmd.append("--train")
-    d = results(cmd)[0]
+    env = None
+    if THREADS:
+        env = dict(os.environ, RAYON_NUM_THREADS=str(THREADS))
+    d = results(cmd, env)[0]
     return dict(min=d["min_ms"] / 1e3, median=d["median_ms"] / 1e3, rss=d.get("peak_rss_mb"), load=d["load_before"])
 
 
 def torch(py, mode, res, batch, reps, variant="default"):
     m = {"infer": "fwd", "train": "train", "onnx": "onnx"}[mode]
-    d = results([py, TORCH_REF, m, "--variant", variant, "--batch", str(batch), "--res", str(res), "--reps", str(reps)])[0]
+    pre = [py, TORCH_REF]
+    if THREADS and mode != "onnx":
+        pre = [py, os.path.join(os.path.dirname(os.path.abspath(__file__)), "torch_threads.py"), str(THREADS)]
+    d = results(pre + [m, "--variant", variant, "--batch", str(batch), "--res", str(res), "--reps", str(reps)])[0]
     return dict(min=d["min"], median=d["median"], load=d["load_before"])
 
 
@@ -58,14 +70,25 @@ def main():
     ap.add_argument("--skip-train", action="store_true")
     ap.add_argument("--onnx", action="store_true")
     ap.add_argument("--json", help="also write all figures to this file")
+    ap.add_argument("--threads", type=int, help="threads for both frameworks (default: the reference's 2)")
+    ap.add_argument("--cases", default="infer,infer-cl,infer8,train128,train256",
+                    help="comma-separated subset of infer,infer-cl,infer8,train128,train256")
     a = ap.parse_args()
+    global THREADS
+    THREADS = a.threads
     for f in (a.densebody, TORCH_REF, a.torch_python):
         if not os.path.exists(f):
             sys.exit(f"missing {f}")
 
-    cases = [("infer", 256, 1, a.reps, "default"), ("infer", 256, 1, a.reps, "cl"), ("infer", 256, 8, max(2, a.reps // 3), "default")]
-    if not a.skip_train:
-        cases += [("train", 128, 16, a.train_reps, "default"), ("train", 256, 16, a.train_reps, "default")]
+    all_cases = {"infer": ("infer", 256, 1, a.reps, "default"), "infer-cl": ("infer", 256, 1, a.reps, "cl"),
+                 "infer8": ("infer", 256, 8, max(2, a.reps // 3), "default"),
+                 "train128": ("train", 128, 16, a.train_reps, "default"),
+                 "train256": ("train", 256, 16, a.train_reps, "default")}
+    names = [c for c in a.cases.split(",") if c]
+    for c in names:
+        if c not in all_cases:
+            sys.exit(f"unknown case {c!r}; known: {', '.join(all_cases)}")
+    cases = [all_cases[c] for c in names if not (a.skip_train and c.startswith("train"))]
     rows = []
     for mode, res, batch, reps, variant in cases:
         best = {"ours": [], "torch": []}
@@ -83,13 +106,15 @@ def main():
               f"densebody peak RSS {o['rss']:.0f} MiB, load <= {o['load']:.1f}", flush=True)
     if a.onnx:
         t = min((torch(a.torch_python, "onnx", 256, 1, a.reps) for _ in range(a.rounds)), key=lambda r: r["min"])
-        o = rows[0]["ours"]
+        base = [r for r in rows if r["mode"] == "infer" and r["batch"] == 1]
+        o = base[0]["ours"] if base else ours(a.densebody, "infer", 256, 1, a.reps)
         print(f"infer 256^2 b1 vs onnxruntime: densebody {o['min']*1e3:.1f} ms, onnxruntime {t['min']*1e3:.1f} / {t['median']*1e3:.1f} ms, "
               f"ratio {o['min'] / t['min']:.2f}")
         rows.append(dict(mode="infer-onnx", res=256, batch=1, ours=o, onnx=t, ratio_min=o["min"] / t["min"]))
     if a.json:
         with open(a.json + ".tmp", "w") as f:
-            json.dump(dict(date=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), cpus=os.cpu_count(), rows=rows), f, indent=1)
+            json.dump(dict(date=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), cpus=os.cpu_count(),
+                           threads=THREADS or 2, loadavg_end=os.getloadavg(), rows=rows), f, indent=1)
         os.replace(a.json + ".tmp", a.json)
 
 

@@ -46,6 +46,9 @@ impl FConv {
         let wc = upconv.then(|| {
             let mut wc = Vec::new();
             upconv::combine_weights(&w, c.cin, c.cout, &mut wc);
+            // Only the phase weights are used from here on (`applies` is fixed per
+            // geometry and process).
+            w = Vec::new();
             wc
         });
         FConv {

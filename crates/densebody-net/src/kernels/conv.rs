@@ -182,8 +182,9 @@ fn plan(g: &ConvGeom, min_h: usize) -> (Vec<Unit>, Vec<Unit>) {
     // Big enough that the GEMM amortises packing the weights, small enough for L2.
     let target_rows = 192usize.max((96 * 1024) / g.kdim().max(1));
     let mut bh = target_rows.div_ceil(g.wo).max(min_h).max(1);
-    // Keep every worker busy when the batch is small.
-    let want_units = 2 * threads();
+    // Keep every worker busy when the batch is small, with spare units so a
+    // descheduled worker's share can be taken over.
+    let want_units = 4 * threads();
     while bh > min_h.max(1) && g.n * g.ho.div_ceil(bh) < want_units {
         bh = (bh / 2).max(min_h.max(1));
     }

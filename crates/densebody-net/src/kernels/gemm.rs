@@ -169,53 +169,69 @@ pub fn gemm(
         return;
     }
     let split_rows = m >= n || n < 32;
+    // More blocks than workers, claimed dynamically: on a shared machine one worker
+    // is often descheduled for a while, and a static half each left the other idle
+    // at the join. Blocks stay >= 32 rows / 64 columns so packing stays amortised.
+    let blocks = if split_rows {
+        (4 * t).min(m.div_ceil(32)).max(1)
+    } else {
+        (4 * t).min(n.div_ceil(64)).max(1)
+    };
+    let next = std::sync::atomic::AtomicUsize::new(0);
     rayon::scope(|s| {
-        for i in 0..t {
+        for _ in 0..t.min(blocks) {
+            let next = &next;
             s.spawn(move |_| {
                 let (ap, bp, cp) = (ap, bp, cp);
-                if split_rows {
-                    let (r0, r1) = (m * i / t, m * (i + 1) / t);
-                    if r1 > r0 {
-                        // SAFETY: rows r0..r1 of C belong to this task only; A is read.
-                        unsafe {
-                            raw(
-                                r1 - r0,
-                                n,
-                                k,
-                                ap.0.add(r0 * a.rs),
-                                a.rs,
-                                a.cs,
-                                bp.0,
-                                b.rs,
-                                b.cs,
-                                cp.0.add(r0 * ldc),
-                                ldc,
-                                accumulate,
-                            )
-                        };
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    if i >= blocks {
+                        break;
                     }
-                } else {
-                    let blocks = n.div_ceil(16);
-                    let c0 = (blocks * i / t) * 16;
-                    let c1 = ((blocks * (i + 1) / t) * 16).min(n);
-                    if c1 > c0 {
-                        // SAFETY: columns c0..c1 of C belong to this task only.
-                        unsafe {
-                            raw(
-                                m,
-                                c1 - c0,
-                                k,
-                                ap.0,
-                                a.rs,
-                                a.cs,
-                                bp.0.add(c0 * b.cs),
-                                b.rs,
-                                b.cs,
-                                cp.0.add(c0),
-                                ldc,
-                                accumulate,
-                            )
-                        };
+                    if split_rows {
+                        let (r0, r1) = (m * i / blocks, m * (i + 1) / blocks);
+                        if r1 > r0 {
+                            // SAFETY: rows r0..r1 of C belong to this block only; A is read.
+                            unsafe {
+                                raw(
+                                    r1 - r0,
+                                    n,
+                                    k,
+                                    ap.0.add(r0 * a.rs),
+                                    a.rs,
+                                    a.cs,
+                                    bp.0,
+                                    b.rs,
+                                    b.cs,
+                                    cp.0.add(r0 * ldc),
+                                    ldc,
+                                    accumulate,
+                                )
+                            };
+                        }
+                    } else {
+                        let cb = n.div_ceil(16);
+                        let c0 = (cb * i / blocks) * 16;
+                        let c1 = ((cb * (i + 1) / blocks) * 16).min(n);
+                        if c1 > c0 {
+                            // SAFETY: columns c0..c1 of C belong to this block only.
+                            unsafe {
+                                raw(
+                                    m,
+                                    c1 - c0,
+                                    k,
+                                    ap.0,
+                                    a.rs,
+                                    a.cs,
+                                    bp.0.add(c0 * b.cs),
+                                    b.rs,
+                                    b.cs,
+                                    cp.0.add(c0),
+                                    ldc,
+                                    accumulate,
+                                )
+                            };
+                        }
                     }
                 }
             });

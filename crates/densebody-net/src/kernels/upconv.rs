@@ -254,7 +254,7 @@ fn plan(g: &ConvGeom, min_h: usize) -> (Vec<Band>, Vec<Band>) {
     let target_rows = 192usize.max((96 * 1024) / kd);
     let rows = g.h + 1;
     let mut bh = target_rows.div_ceil(g.w + 1).max(min_h);
-    let want = 2 * super::par::threads();
+    let want = 4 * super::par::threads();
     while bh > min_h && g.n * rows.div_ceil(bh) < want {
         bh = (bh / 2).max(min_h);
     }
