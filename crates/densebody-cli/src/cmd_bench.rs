@@ -87,7 +87,10 @@ fn profile_table(recs: &[densebody_net::profile::Record], reps: usize, times: &[
     let mut timed = 0.0;
     for (name, secs, flops, count) in &order {
         let ms = secs / reps * 1e3;
-        timed += secs / reps;
+        // Names indented by the kernels are sub-steps of the enclosing record.
+        if !name.starts_with(' ') {
+            timed += secs / reps;
+        }
         let gf = if *flops > 0.0 {
             format!("{:8.1}", flops / secs / 1e9)
         } else {

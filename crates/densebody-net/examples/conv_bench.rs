@@ -7,6 +7,9 @@ use std::time::Instant;
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let bwd = args.iter().any(|a| a == "--bwd");
+    // --profile: also sum the kernels' own profile scopes per shape.
+    let prof = args.iter().any(|a| a == "--profile");
+    densebody_net::profile::enable(prof);
     let filter = args.iter().find(|a| !a.starts_with("--")).cloned();
     // (n, h, w, cin, cout, k, stride, pad, up)
     let shapes = [
@@ -52,6 +55,23 @@ fn main() {
             best = best.min(t.elapsed().as_secs_f64());
         }
         let flop = if bwd { 4.0 } else { 2.0 } * g.macs() as f64;
+        let mut parts: Vec<(String, f64, f64)> = Vec::new();
+        for r in densebody_net::profile::take() {
+            match parts.iter_mut().find(|p| p.0 == r.name) {
+                Some(p) => {
+                    p.1 += r.secs;
+                    p.2 += r.flops
+                }
+                None => parts.push((r.name, r.secs, r.flops)),
+            }
+        }
+        for (name, secs, fl) in parts {
+            println!(
+                "    {name:50} {:8.3} ms/rep {:7.1} GFLOP/s",
+                secs / reps as f64 * 1e3,
+                fl / secs.max(1e-12) / 1e9
+            );
+        }
         println!(
             "{} {label:40} {:8.3} ms {:7.1} GFLOP/s",
             if bwd { "bwd" } else { "fwd" },

@@ -598,6 +598,10 @@ pub fn conv_backward(
         return;
     }
     let (even, odd) = plan(g, g.k + g.up);
+    // Per-worker weight gradients are accumulated transposed (`Cout x K`,
+    // `dY^T A`): the GEMM then reads the im2col tile in its row-major layout,
+    // measured ~15 % faster than `A^T dY` (docs/kernels.md).
+    let wgrad_t = g.cout > 4;
     let gxp = gx.map(|gx| {
         super::par::zero(gx);
         SyncPtr(gx.as_mut_ptr())
@@ -609,13 +613,37 @@ pub fn conv_backward(
         run_units(&mut ws.bufs, phase, |tb, u| {
             let m = (u.oh1 - u.oh0) * g.wo;
             let a = grow(&mut tb.a, m * kd);
+            let t = crate::profile::scope(|| ("  bwd im2col".into(), 0.0));
             im2col(g, x, u.b, u.oh0, u.oh1, a);
+            drop(t);
             let gyt = &gy[((u.b * g.ho) + u.oh0) * g.wo * g.cout..][..m * g.cout];
             let gwt = &mut tb.gw[..kd * g.cout];
-            wgrad(m, g.cout, kd, a, gyt, gwt, false);
+            let t =
+                crate::profile::scope(|| ("  bwd wgrad".into(), 2.0 * (m * kd * g.cout) as f64));
+            if wgrad_t {
+                gemm(
+                    g.cout,
+                    kd,
+                    m,
+                    Mat::trans(gyt, g.cout),
+                    Mat::rows(a, kd),
+                    gwt,
+                    kd,
+                    true,
+                    false,
+                );
+            } else {
+                wgrad(m, g.cout, kd, a, gyt, gwt, false);
+            }
+            drop(t);
             if let Some(gxp) = gxp {
                 let d = grow(&mut tb.d, m * kd);
+                let t = crate::profile::scope(|| {
+                    ("  bwd dgrad".into(), 2.0 * (m * kd * g.cout) as f64)
+                });
                 dgrad(m, g.cout, kd, gyt, w, d, false);
+                drop(t);
+                let _t = crate::profile::scope(|| ("  bwd col2im".into(), 0.0));
                 // SAFETY: bands of one phase are >= k + up rows apart, so their
                 // input rows are disjoint; other images are disjoint anyway.
                 unsafe { col2im_add(g, d, u.b, u.oh0, u.oh1, gxp) };
@@ -624,8 +652,17 @@ pub fn conv_backward(
     }
     let n = kd * g.cout;
     for tb in ws.bufs.iter() {
-        gw.par_chunks_mut(4096)
-            .zip(tb.gw[..n].par_chunks(4096))
-            .for_each(|(o, p)| o.iter_mut().zip(p).for_each(|(o, p)| *o += p));
+        if wgrad_t {
+            let cout = g.cout;
+            gw.par_chunks_mut(cout).enumerate().for_each(|(kk, row)| {
+                for (o, v) in row.iter_mut().enumerate() {
+                    *v += tb.gw[o * kd + kk];
+                }
+            });
+        } else {
+            gw.par_chunks_mut(4096)
+                .zip(tb.gw[..n].par_chunks(4096))
+                .for_each(|(o, p)| o.iter_mut().zip(p).for_each(|(o, p)| *o += p));
+        }
     }
 }

@@ -448,15 +448,17 @@ pub fn backward(
                 let z = grow(&mut tb.z, m * nd);
                 gather(g, gy, *band, z);
                 let (a, z) = (&*a, &*z);
+                // Transposed (`4 Cout x 4 Cin`, dZ^T P): reads P row-major, as in
+                // the conv backward.
                 let gwt = &mut tb.gw[..kd * nd];
                 gemm(
+                    nd,
                     kd,
-                    nd,
                     m,
-                    Mat::trans(a, kd),
-                    Mat::rows(z, nd),
+                    Mat::trans(z, nd),
+                    Mat::rows(a, kd),
                     gwt,
-                    nd,
+                    kd,
                     true,
                     false,
                 );
@@ -479,14 +481,15 @@ pub fn backward(
                 }
             });
         }
-        let total = &mut gwc[..kd * nd];
-        total.fill(0.0);
-        for tb in ws.bufs.iter() {
-            total
-                .par_chunks_mut(4096)
-                .zip(tb.gw[..kd * nd].par_chunks(4096))
-                .for_each(|(o, p)| o.iter_mut().zip(p).for_each(|(o, p)| *o += p));
-        }
+        let bufs = &ws.bufs;
+        gwc[..kd * nd]
+            .par_chunks_mut(nd)
+            .enumerate()
+            .for_each(|(kk, row)| {
+                for (j, v) in row.iter_mut().enumerate() {
+                    *v = bufs.iter().map(|tb| tb.gw[j * kd + kk]).sum();
+                }
+            });
     }
     split_weight_grad(&gwc[..kd * nd], g.cin, g.cout, gw);
     ws.wc_grad = gwc;
