@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 /// Arguments of `densebody fit`.
 #[derive(clap::Args)]
 #[command(
-    after_help = "Examples:\n  densebody fit scan.obj -o fitted.json\n  densebody fit scan.obj -o fitted.obj\n  densebody fit --bench 20 --noise 10 --outliers 0.05 --json"
+    after_help = "Examples:\n  densebody fit scan.obj -o fitted.json\n  densebody fit scan.obj -o fitted.npz\n  densebody fit scan.obj -o fitted.obj\n  densebody fit --bench 20 --noise 10 --outliers 0.05 --json"
 )]
 pub struct Args {
     /// Triangle mesh (.obj) to fit.
@@ -17,7 +17,9 @@ pub struct Args {
     /// Body model (.safetensors asset, SMPL-family .npz/.pkl); default: the embedded model.
     #[arg(long, value_name = "MODEL")]
     body: Option<PathBuf>,
-    /// Output: .json (params, joints_3d, fit_residual_mm) or .obj (fitted mesh).
+    /// Output: .json (params, joints_3d, fit_residual_mm), .npz (SMPL-style parameter
+    /// arrays: betas, global_orient, body_pose, transl, scale, ...; see docs/fitting.md)
+    /// or .obj (fitted mesh).
     #[arg(short, long)]
     output: Option<PathBuf>,
     /// Run N random synthetic fits on the embedded model and print timing and errors.
@@ -45,15 +47,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let out = args
         .output
         .as_ref()
-        .ok_or_else(|| anyhow::anyhow!("-o OUT.{{json,obj}} is required"))?;
+        .ok_or_else(|| anyhow::anyhow!("-o OUT.{{json,npz,obj}} is required"))?;
     let ext = out
         .extension()
         .and_then(|e| e.to_str())
         .unwrap_or("")
         .to_ascii_lowercase();
-    if ext != "json" && ext != "obj" {
+    if !matches!(ext.as_str(), "json" | "npz" | "obj") {
         anyhow::bail!(
-            "{}: unsupported output type (use .json or .obj)",
+            "{}: unsupported output type (use .json, .npz or .obj)",
             out.display()
         );
     }
@@ -65,12 +67,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let fit = fit_mesh(&model, &verts, &faces, &MeshFitOptions::default())?;
     tracing::info!(residual_mm = fit.residual_mm, "fitted {}", mesh.display());
-    let text = if ext == "json" {
-        fit_json(&model, &fit).to_string()
-    } else {
-        obj_text(&fit.vertices_input, &model.faces)
+    let bytes = match ext.as_str() {
+        "json" => fit_json(&model, &fit).to_string().into_bytes(),
+        "npz" => fit_npz(&model, &fit).with_context(|| format!("encoding {}", out.display()))?,
+        _ => obj_text(&fit.vertices_input, &model.faces).into_bytes(),
     };
-    write_atomic(out, text.as_bytes())?;
+    write_atomic(out, &bytes)?;
     if args.json {
         println!(
             "{}",
@@ -113,9 +115,32 @@ fn bench(n: usize, args: &Args) -> anyhow::Result<()> {
 /// Vertices and triangles of a mesh.
 type Mesh = (Vec<[f32; 3]>, Vec<[u32; 3]>);
 
+/// Largest mesh file `densebody fit` reads: 1 GiB (the body-model loaders' limit; a
+/// dense scan is a few hundred MB). Bigger files are refused before they are read.
+pub const MAX_OBJ_BYTES: u64 = densebody_body::asset::MAX_FILE_BYTES;
+
 fn read_obj(path: &Path) -> anyhow::Result<Mesh> {
-    let text =
-        std::fs::read_to_string(path).map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
+    use std::io::Read;
+    let io = |e: std::io::Error| bad_input(format!("{}: {e}", path.display()));
+    let file = std::fs::File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    let too_large = |size: String| {
+        bad_input(format!(
+            "{}: file is too large ({size} bytes, over the {MAX_OBJ_BYTES}-byte limit)",
+            path.display()
+        ))
+    };
+    if len > MAX_OBJ_BYTES {
+        return Err(too_large(len.to_string()));
+    }
+    // Bounded read as well: the size can change, or not be known (a pipe).
+    let mut text = String::new();
+    file.take(MAX_OBJ_BYTES + 1)
+        .read_to_string(&mut text)
+        .map_err(io)?;
+    if text.len() as u64 > MAX_OBJ_BYTES {
+        return Err(too_large(format!("more than {MAX_OBJ_BYTES}")));
+    }
     let bad = |line: usize, what: &str| bad_input(format!("{}:{line}: {what}", path.display()));
     let mut v = Vec::new();
     let mut f = Vec::new();
@@ -201,10 +226,101 @@ fn obj_text(v: &[[f32; 3]], f: &[[u32; 3]]) -> String {
     s
 }
 
-/// Writes via a temporary file in the same folder, then renames.
+/// Writes via a temporary file in the same folder, then renames (the batch helper).
 fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let tmp = path.with_extension("tmp~");
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
+    densebody_cli::batch::write_atomic(path, bytes)?;
     Ok(())
+}
+
+/// One .npy member: little-endian `dtype` data of `shape`.
+fn npy<T: npyz::Serialize + ?Sized>(
+    dtype: npyz::DType,
+    shape: &[u64],
+    items: &[&T],
+) -> std::io::Result<Vec<u8>> {
+    use npyz::WriterBuilder;
+    let mut buf = Vec::new();
+    let mut w = npyz::WriteOptions::<T>::new()
+        .dtype(dtype)
+        .shape(shape)
+        .writer(&mut buf)
+        .begin_nd()?;
+    for x in items {
+        w.push(x)?;
+    }
+    w.finish()?;
+    Ok(buf)
+}
+
+fn npy_f32(shape: &[u64], data: &[f32]) -> std::io::Result<Vec<u8>> {
+    use npyz::AutoSerialize;
+    npy::<f32>(
+        f32::default_dtype(),
+        shape,
+        &data.iter().collect::<Vec<_>>(),
+    )
+}
+
+fn npy_str(names: &[&str]) -> anyhow::Result<Vec<u8>> {
+    let width = names
+        .iter()
+        .map(|n| n.chars().count())
+        .max()
+        .unwrap_or(0)
+        .max(1);
+    let ts: npyz::TypeStr = format!("<U{width}").parse()?;
+    Ok(npy::<str>(
+        npyz::DType::Plain(ts),
+        &[names.len() as u64],
+        names,
+    )?)
+}
+
+/// The fit as SMPL-style parameter arrays (all float32 unless noted). With the
+/// fitted pose on the model's fitting rig and the root translation zero:
+/// `mesh = scale * pose(betas, [global_orient, body_pose]) + transl` in the mesh's
+/// frame. `body_pose` lists the fitting rig's non-root joints in `rig_joint_names`
+/// order: 23 * 3 values (SMPL's layout) for a 24-joint SMPL-layout rig; other rigs
+/// (the embedded model's 40-joint body rig) keep their own joints, not converted.
+fn fit_npz(model: &densebody_body::BodyModel, fit: &FitResult) -> anyhow::Result<Vec<u8>> {
+    use nalgebra::{Matrix3, Vector3};
+    use std::io::Write;
+    let rig = &model.rigs[fit.rig];
+    // Input = s R (R_root u + j0) + t = s (R R_root u + j0) + transl with
+    // transl = t + s (R j0 - j0): the similarity rotation folds into global_orient.
+    let r = Matrix3::from_fn(|i, j| fit.rotation[i][j]);
+    let j0 = Vector3::from(fit.joints_model[0]);
+    let transl = Vector3::from(fit.translation) + (r * j0 - j0) * fit.scale;
+    let body_pose: Vec<f32> = fit.theta[1..].iter().flatten().copied().collect();
+    let flat = |v: &[[f32; 3]]| v.iter().flatten().copied().collect::<Vec<f32>>();
+    let names: Vec<&str> = model.smpl24.names.iter().map(|s| s.as_str()).collect();
+    let rig_names: Vec<&str> = rig.joint_names.iter().map(|s| s.as_str()).collect();
+    let nv = fit.vertices_input.len() as u64;
+    let members: Vec<(&str, Vec<u8>)> = vec![
+        ("betas", npy_f32(&[fit.beta.len() as u64], &fit.beta)?),
+        ("global_orient", npy_f32(&[3], &fit.global_orient_input())?),
+        ("body_pose", npy_f32(&[body_pose.len() as u64], &body_pose)?),
+        ("transl", npy_f32(&[3], &[transl.x, transl.y, transl.z])?),
+        ("scale", npy_f32(&[1], &[fit.scale])?),
+        ("residual_mm", npy_f32(&[1], &[fit.residual_mm])?),
+        (
+            "joints",
+            npy_f32(
+                &[fit.smpl24_input.len() as u64, 3],
+                &flat(&fit.smpl24_input),
+            )?,
+        ),
+        ("joint_names", npy_str(&names)?),
+        ("rig_joint_names", npy_str(&rig_names)?),
+        ("rig", npy_str(&[rig.name.as_str()])?),
+        ("vertices", npy_f32(&[nv, 3], &flat(&fit.vertices_input))?),
+    ];
+    let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+    let opts = zip::write::SimpleFileOptions::default()
+        .compression_method(zip::CompressionMethod::Deflated);
+    for (name, bytes) in members {
+        zip.start_file(format!("{name}.npy"), opts)?;
+        zip.write_all(&bytes)?;
+    }
+    Ok(zip.finish()?.into_inner())
 }

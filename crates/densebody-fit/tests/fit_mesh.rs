@@ -130,20 +130,21 @@ fn recovers_a_posed_mesh_of_the_embedded_model() {
         beta_sigma: 0.7,
         ..Default::default()
     };
-    for (seed, yaw) in [(3u64, 2.5f32)] {
-        let (truth, (v, f)) = upright_mesh(&m, &spec, seed, yaw, 1.0);
-        let t = std::time::Instant::now();
-        let fit = fit_mesh(&m, &v, &f, &MeshFitOptions::default()).unwrap();
-        let err = mean_error_mm(&fit, &truth, 1.0);
-        println!(
-            "embedded seed {seed} yaw {yaw}: mean vertex error {err:.3} mm, residual {:.3} mm \
-             ({} target vertices, {:.1} s)",
-            fit.residual_mm,
-            v.len(),
-            t.elapsed().as_secs_f64()
-        );
-        assert!(err <= 2.0, "seed {seed}: {err} mm");
-    }
+    // Facing away from +Z (yaw 2.5 rad): the half-turn hypothesis has to win.
+    let (seed, yaw) = (3u64, 2.5f32);
+    let (truth, (v, f)) = upright_mesh(&m, &spec, seed, yaw, 1.0);
+    let t = std::time::Instant::now();
+    let fit = fit_mesh(&m, &v, &f, &MeshFitOptions::default()).unwrap();
+    let err = mean_error_mm(&fit, &truth, 1.0);
+    println!(
+        "embedded seed {seed} yaw {yaw}: mean vertex error {err:.3} mm, residual {:.3} mm \
+         ({} target vertices, {:.1} s)",
+        fit.residual_mm,
+        v.len(),
+        t.elapsed().as_secs_f64()
+    );
+    assert!(err <= 2.0, "seed {seed}: {err} mm");
+    assert!(fit.residual_mm <= 1.0, "{}", fit.residual_mm);
 }
 
 #[test]
