@@ -37,7 +37,10 @@ pub struct MeshFitOptions {
     pub yaw_hypotheses: usize,
     /// Stiff-pose, fixed-shape ICP rounds per yaw hypothesis.
     pub hypothesis_rounds: usize,
-    /// Rounds of the chosen hypothesis with the shape free and a quickly relaxing
+    /// Most hypotheses refined in full (those scoring within 1.5x of the best after
+    /// their rounds); the one with the best final score wins.
+    pub refine_hypotheses: usize,
+    /// Rounds of a refined hypothesis with the shape free and a quickly relaxing
     /// pose prior, before the refinement.
     pub settle_rounds: usize,
     /// Closest-point rounds of the refinement.
@@ -60,6 +63,7 @@ impl Default for MeshFitOptions {
             },
             yaw_hypotheses: 4,
             hypothesis_rounds: 6,
+            refine_hypotheses: 2,
             settle_rounds: 6,
             icp_rounds: 36,
             iterations_per_round: 4,
@@ -287,6 +291,30 @@ impl Problem<'_> {
     }
 }
 
+/// Settling (shape and limbs free under a quickly relaxing pose prior), then the
+/// refinement rounds.
+fn refine(
+    pr: &Problem,
+    st: &mut State,
+    so: &mut SolveOptions,
+    base_prior: f64,
+    opts: &MeshFitOptions,
+    total: &mut SolveStats,
+) {
+    for round in 0..opts.settle_rounds {
+        so.pose_prior = base_prior.max(PRIOR_S * 0.7f64.powi(round as i32));
+        total.iterations += pr.round(st, so).iterations;
+    }
+    for round in 0..opts.icp_rounds {
+        so.pose_prior = base_prior.max(PRIOR_B * 0.7f64.powi(round as i32));
+        let stats = pr.round(st, so);
+        total.iterations += stats.iterations;
+        // Whether the last round's solve met its tolerance.
+        total.converged = stats.converged;
+        tracing::debug!(round, iterations = stats.iterations, "icp round");
+    }
+}
+
 /// Fits `model` to a triangle mesh given in any units and placement. The mesh is
 /// upright (+Y up unless `opts.fit.rotation` says otherwise) and may face any way
 /// about the up axis. The result's input frame is the mesh's; without a given
@@ -301,6 +329,8 @@ const PRIOR_S: f64 = 1e-3;
 /// `fit.pose_prior`: 36 rounds end at ~5e-8). Faster decay (0.6) left some legs in
 /// a bent local minimum; slower (0.75) leaves the last rounds biased by the prior.
 const PRIOR_B: f64 = 2e-3;
+/// Hypotheses scoring within this factor of the best are refined as well.
+const RUNNER_UP: f64 = 1.5;
 /// Pairs with normals more than 90 degrees apart are dropped (front vs back).
 const MIN_COS: f32 = 0.0;
 
@@ -376,11 +406,11 @@ pub fn fit_mesh(
         _ => &[0.0, 2.0, 1.0, 3.0],
     };
     let cap = (0.1 * s) as f32;
-    let mut best: Option<(f64, State)> = None;
     let mut total = SolveStats {
         iterations: 0,
         converged: false,
     };
+    let mut hyps: Vec<(f64, State)> = Vec::new();
     for &q in turns {
         let yaw = yaw_mesh - yaw_model + q * std::f64::consts::FRAC_PI_2;
         let mut st = start(yaw);
@@ -394,26 +424,30 @@ pub fn fit_mesh(
         }
         let score = pr.score(&st, cap);
         tracing::debug!(yaw, score, "yaw hypothesis");
+        hyps.push((score, st));
+    }
+    hyps.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // A body and its half turn often score alike this early (limbs still apart):
+    // the runner-up is refined too when it is close, and the final scores decide.
+    let best_score = hyps.first().map_or(f64::NAN, |h| h.0);
+    let keep = opts.refine_hypotheses.max(1);
+    let contenders = hyps
+        .into_iter()
+        .take(keep)
+        .take_while(|h| h.0 <= RUNNER_UP * best_score)
+        .map(|h| h.1);
+    let mut best: Option<(f64, State)> = None;
+    for mut st in contenders {
+        refine(&pr, &mut st, &mut so, base_prior, opts, &mut total);
+        let score = pr.score(&st, cap);
+        tracing::debug!(score, "refined hypothesis");
         if best.as_ref().is_none_or(|(b, _)| score < *b) {
             best = Some((score, st));
         }
     }
-    let Some((_, mut st)) = best else {
+    let Some((_, st)) = best else {
         return Err(FitError::Input("no yaw hypothesis".into()));
     };
-    // Settling: shape and limbs free under a pose prior that relaxes quickly.
-    for round in 0..opts.settle_rounds {
-        so.pose_prior = base_prior.max(PRIOR_S * 0.7f64.powi(round as i32));
-        total.iterations += pr.round(&mut st, &so).iterations;
-    }
-    for round in 0..opts.icp_rounds {
-        so.pose_prior = base_prior.max(PRIOR_B * 0.7f64.powi(round as i32));
-        let stats = pr.round(&mut st, &so);
-        total.iterations += stats.iterations;
-        // Whether the last round's solve met its tolerance.
-        total.converged = stats.converged;
-        tracing::debug!(round, iterations = stats.iterations, "icp round");
-    }
     let mut res = result::finish(&fm, &st, total)?;
     // Residual: distance from each fitted vertex to the mesh surface.
     let mut d: Vec<(f64, f64)> = res
