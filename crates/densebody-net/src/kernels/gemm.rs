@@ -169,14 +169,17 @@ pub fn gemm(
         return;
     }
     let split_rows = m >= n || n < 32;
-    // More blocks than workers, claimed dynamically: on a shared machine one worker
+    // Up to 4 blocks per worker, claimed dynamically: on a shared machine one worker
     // is often descheduled for a while, and a static half each left the other idle
-    // at the join. Blocks stay >= 32 rows / 64 columns so packing stays amortised.
+    // at the join. But every row block re-packs all of B and every column block all
+    // of A, so blocks stay >= 128 rows / 256 columns (32-row blocks made the deep
+    // layers at batch 1, 256 x 256 x 2304, 1.5x slower).
     let blocks = if split_rows {
-        (4 * t).min(m.div_ceil(32)).max(1)
+        (4 * t).min(m / 128).max(t.min(m.div_ceil(32)))
     } else {
-        (4 * t).min(n.div_ceil(64)).max(1)
-    };
+        (4 * t).min(n / 256).max(t.min(n.div_ceil(64)))
+    }
+    .max(1);
     let next = std::sync::atomic::AtomicUsize::new(0);
     rayon::scope(|s| {
         for _ in 0..t.min(blocks) {
