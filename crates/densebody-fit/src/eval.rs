@@ -22,10 +22,12 @@ pub(crate) struct State {
 
 /// The model data of the vertices taking part in a fit, gathered slot-major so the
 /// inner loops read memory in order.
+#[derive(Debug, Clone)]
 pub(crate) struct VertexSet {
     pub verts: Vec<u32>,
     pub template: Vec<Vector3<f32>>,
-    /// N x K x 3.
+    /// N x 3 x K (per vertex, the x, y and z components of the K directions, each
+    /// contiguous: the Jacobian's shape columns are then plain vector loops).
     pub shape: Vec<f32>,
     /// N x P x 3 (pose correctives), empty without.
     pub pose: Vec<f32>,
@@ -34,6 +36,17 @@ pub(crate) struct VertexSet {
 }
 
 impl VertexSet {
+    pub fn empty() -> Self {
+        VertexSet {
+            verts: Vec::new(),
+            template: Vec::new(),
+            shape: Vec::new(),
+            pose: Vec::new(),
+            k: 0,
+            p: 0,
+        }
+    }
+
     pub fn new(fm: &FitModel, verts: Vec<u32>, k: usize) -> Self {
         let m = fm.model;
         let nv = m.num_vertices();
@@ -42,8 +55,8 @@ impl VertexSet {
         let mut pose = Vec::with_capacity(verts.len() * p * 3);
         for &v in &verts {
             let v = v as usize;
-            for kk in 0..k {
-                shape.extend_from_slice(&m.shape_dirs[(kk * nv + v) * 3..(kk * nv + v) * 3 + 3]);
+            for a in 0..3 {
+                shape.extend((0..k).map(|kk| m.shape_dirs[(kk * nv + v) * 3 + a]));
             }
             if let Some(pd) = &m.pose_dirs {
                 for f in 0..p {
@@ -71,8 +84,11 @@ pub(crate) struct Frame {
     pub w: Vec<Matrix3<f32>>,
     pub g: Vec<Vector3<f32>>,
     pub rest: Vec<Vector3<f32>>,
-    /// Per joint and shape direction: d g_c / d beta_k - W_c d j_c / d beta_k (nj x K).
-    pub e: Vec<Vector3<f32>>,
+    /// Q (d g_c / d beta_k - W_c d j_c / d beta_k) per joint, nj x 3 x K (component-major).
+    pub qe: Vec<f32>,
+    /// Q W_c and R0 W_c per joint (input-frame skinning rotations, scaled and not).
+    pub qw: Vec<Matrix3<f32>>,
+    pub rw: Vec<Matrix3<f32>>,
     /// s R0.
     pub q: Matrix3<f32>,
     pub t: Vector3<f32>,
@@ -126,10 +142,15 @@ impl Frame {
                 }
             }
         }
-        let mut e = Vec::with_capacity(nj * k);
+        let s = st.log_s.exp();
+        let q64 = st.r0 * s;
+        let mut qe = vec![0.0f32; nj * 3 * k];
         for c in 0..nj {
             for kk in 0..k {
-                e.push((dg[c * k + kk] - w[c] * dj(c, kk)).cast::<f32>());
+                let e = q64 * (dg[c * k + kk] - w[c] * dj(c, kk));
+                for a in 0..3 {
+                    qe[(c * 3 + a) * k + kk] = e[a] as f32;
+                }
             }
         }
         let mut feat = Vec::with_capacity(fm.num_pose_features);
@@ -143,13 +164,14 @@ impl Frame {
                 }
             }
         }
-        let s = st.log_s.exp();
         Frame {
+            qw: w.iter().map(|m| (q64 * m).cast::<f32>()).collect(),
+            rw: w.iter().map(|m| (st.r0 * m).cast::<f32>()).collect(),
             w: w.iter().map(|m| m.cast::<f32>()).collect(),
             g: g.iter().map(|v| v.cast::<f32>()).collect(),
             rest: rest.iter().map(|v| v.cast::<f32>()).collect(),
-            e,
-            q: (st.r0 * s).cast::<f32>(),
+            qe,
+            q: q64.cast::<f32>(),
             t: st.t.cast::<f32>(),
             beta: st.beta.iter().map(|&b| b as f32).collect(),
             feat,
@@ -164,7 +186,8 @@ pub(crate) struct Scratch {
     m: Vec<f32>,
     touched: Vec<u16>,
     pc: Vec<Vector3<f32>>,
-    e: Vec<Vector3<f32>>,
+    /// 3 x K: the shape columns' rows.
+    e: Vec<f32>,
 }
 
 impl Scratch {
@@ -183,9 +206,14 @@ impl Scratch {
 #[inline]
 fn shaped(set: &VertexSet, fr: &Frame, i: usize) -> Vector3<f32> {
     let mut x = set.template[i];
-    let sd = &set.shape[i * set.k * 3..(i + 1) * set.k * 3];
-    for (kk, &b) in fr.beta.iter().enumerate() {
-        x += Vector3::new(sd[kk * 3], sd[kk * 3 + 1], sd[kk * 3 + 2]) * b;
+    let k = set.k;
+    let sd = &set.shape[i * k * 3..(i + 1) * k * 3];
+    for a in 0..3 {
+        let mut acc = x[a];
+        for (&d, &b) in sd[a * k..(a + 1) * k].iter().zip(&fr.beta) {
+            acc += d * b;
+        }
+        x[a] = acc;
     }
     if set.p > 0 {
         let pd = &set.pose[i * set.p * 3..(i + 1) * set.p * 3];
@@ -226,7 +254,7 @@ pub(crate) fn jacobian(
     fr: &Frame,
     i: usize,
     sw: f32,
-    rows: &mut [f32],
+    rows: &mut [f64],
     map: &[u16],
     sc: &mut Scratch,
 ) -> Vector3<f32> {
@@ -234,18 +262,19 @@ pub(crate) fn jacobian(
     let x = shaped(set, fr, i);
     let infl = fm.influences(set.verts[i] as usize);
     let mut v = Vector3::zeros();
-    let mut mv = Matrix3::zeros();
+    let mut qm = Matrix3::zeros();
     sc.pc.clear();
     for &(c, w) in infl {
         let c = c as usize;
         let p = fr.w[c] * (x - fr.rest[c]) + fr.g[c];
         v += p * w;
-        mv += fr.w[c] * w;
+        qm += fr.qw[c] * w;
         sc.pc.push(p);
     }
     let qv = fr.q * v;
     let y = qv + fr.t;
-    let mut put = |r: usize, col: usize, val: f32| rows[r * n + map[col] as usize] = val * sw;
+    let mut put =
+        |r: usize, col: usize, val: f32| rows[r * n + map[col] as usize] = (val * sw) as f64;
     for r in 0..3 {
         put(r, 0, qv[r]);
         put(r, 1 + r, 1.0);
@@ -264,34 +293,41 @@ pub(crate) fn jacobian(
     for &a in &sc.touched {
         let a = a as usize;
         let u = sc.q[a] - fr.g[a] * sc.m[a];
-        let b = -(u.cross_matrix() * fr.w[a]);
-        let qb = fr.q * b;
-        for r in 0..3 {
-            for cc in 0..3 {
-                put(r, 4 + 3 * a + cc, qb[(r, cc)]);
+        // Q (-[u]x W_a) = -[Q u]x (R0 W_a), Q = s R0: column cc is (R0 W_a)_cc x (Q u).
+        let qu = fr.q * u;
+        let rw = &fr.rw[a];
+        for cc in 0..3 {
+            let col = rw.column(cc).cross(&qu);
+            for r in 0..3 {
+                put(r, 4 + 3 * a + cc, col[r]);
             }
         }
         sc.q[a] = Vector3::zeros();
         sc.m[a] = 0.0;
     }
     sc.touched.clear();
-    // Shape: the weighted sum of the per-joint terms first (contiguous, vectorises).
+    // Shape, row r: (Q M S)_r + sum_c w_c (Q e_c)_r with M = sum_c w_c W_c; contiguous
+    // K-long loops over the component-major layouts.
     let nj = fr.w.len();
     let k = fr.k;
     sc.e.clear();
-    sc.e.resize(k, Vector3::zeros());
+    sc.e.resize(3 * k, 0.0);
     for &(c, w) in infl {
-        let ec = &fr.e[c as usize * k..(c as usize + 1) * k];
-        for (acc, e) in sc.e.iter_mut().zip(ec) {
+        let ec = &fr.qe[c as usize * 3 * k..(c as usize + 1) * 3 * k];
+        for (acc, &e) in sc.e.iter_mut().zip(ec) {
             *acc += e * w;
         }
     }
-    let qm = fr.q * mv;
     let sd = &set.shape[i * k * 3..(i + 1) * k * 3];
-    for kk in 0..k {
-        let qd = qm * Vector3::new(sd[kk * 3], sd[kk * 3 + 1], sd[kk * 3 + 2]) + fr.q * sc.e[kk];
-        for r in 0..3 {
-            put(r, 4 + 3 * nj + kk, qd[r]);
+    let (sx, syz) = sd.split_at(k);
+    let (sy, sz) = syz.split_at(k);
+    let base = if k > 0 { map[4 + 3 * nj] as usize } else { 0 };
+    for r in 0..3 {
+        let (m0, m1, m2) = (qm[(r, 0)], qm[(r, 1)], qm[(r, 2)]);
+        let out = &mut rows[r * n + base..r * n + base + k];
+        let e = &sc.e[r * k..(r + 1) * k];
+        for ((((o, &e), &a), &b), &c) in out.iter_mut().zip(e).zip(sx).zip(sy).zip(sz) {
+            *o = ((m0 * a + m1 * b + m2 * c + e) * sw) as f64;
         }
     }
     y
@@ -348,7 +384,7 @@ mod tests {
         let mut sc = Scratch::new(nj);
         let mut worst = 0.0f64;
         for i in 0..set.verts.len() {
-            let mut rows = vec![0.0f32; 3 * n];
+            let mut rows = vec![0.0f64; 3 * n];
             let map: Vec<u16> = (0..n as u16).collect();
             jacobian(&fm, &set, &fr, i, 1.0, &mut rows, &map, &mut sc);
             for col in 0..n {
@@ -357,7 +393,7 @@ mod tests {
                 let m = pose_input(&fm, &set, &Frame::new(&fm, &apply(&st, col, -h, nj)), i);
                 for r in 0..3 {
                     let fd = (p[r] - m[r]) as f64 / (2.0 * h);
-                    worst = worst.max((fd - rows[r * n + col] as f64).abs());
+                    worst = worst.max((fd - rows[r * n + col]).abs());
                 }
             }
         }

@@ -108,12 +108,15 @@ pub(crate) fn similarity(
             .filter(|(_, &wi)| wi > 0.0)
             .map(|(v, _)| *v)
             .collect();
-        sorted.sort_by(|a, b| a.total_cmp(b));
-        let med = sorted
-            .get(sorted.len() / 2)
-            .copied()
-            .unwrap_or(0.0)
-            .max(1e-12);
+        // The median by selection (a full sort of every vertex's distance cost more
+        // than the rest of the round).
+        let mid = sorted.len() / 2;
+        let med = if sorted.is_empty() {
+            0.0
+        } else {
+            *sorted.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
+        }
+        .max(1e-12);
         let c2 = (2.0 * med).powi(2);
         for ((wi, &wo), di) in w.iter_mut().zip(w0).zip(&d) {
             *wi = wo / (1.0 + di * di / c2);

@@ -16,6 +16,7 @@
 //! frame is anything a proper similarity maps the model frame to (the crop frame
 //! x right, y down, z away from the camera is one); a mirrored input is rejected.
 
+mod dense;
 mod eval;
 mod init;
 pub mod mesh;
@@ -253,7 +254,14 @@ pub fn fit_vertices_prepared(
         .collect();
     let mut st = init::initial_state(fm, &tv, &w, k, opts.rotation_f64()?, opts.scale_f64()?)?;
     let so = opts.solve_options(fm.num_joints(), st.log_s.exp())?;
-    let set = VertexSet::new(fm, fm.subsample(&usable, opts.subsample), k);
+    let verts = fm.subsample(&usable, opts.subsample);
+    let built;
+    let set = if k == fm.default_set.k && verts == fm.default_set.verts {
+        &fm.default_set
+    } else {
+        built = VertexSet::new(fm, verts, k);
+        &built
+    };
     let corr: Vec<Corr> = set
         .verts
         .iter()
@@ -266,7 +274,7 @@ pub fn fit_vertices_prepared(
         })
         .collect();
     let t_init = t0.elapsed();
-    let stats = solve::solve(fm, &set, &corr, &mut st, &so);
+    let stats = solve::solve(fm, set, &corr, &mut st, &so);
     let t_solve = t0.elapsed();
     tracing::debug!(
         iterations = stats.iterations,

@@ -5,11 +5,10 @@
 //! joint and storing each group with just its columns makes the J^T J products
 //! dense and small (a fraction of the full width) instead of one wide GEMM.
 
+use crate::dense;
 use crate::eval::{jacobian, num_params, Frame, Scratch, VertexSet};
 use crate::prepared::FitModel;
 use crate::solve::Corr;
-use nalgebra::{DMatrix, DVector};
-use rayon::prelude::*;
 
 struct Group {
     /// Correspondence indices.
@@ -24,6 +23,23 @@ struct Group {
 pub(crate) struct Layout {
     groups: Vec<Group>,
     n: usize,
+    /// Groups before `split` go to the first worker, the rest to the second. A fixed
+    /// split (balanced by rows x columns^2) summed in a fixed order: the result does not
+    /// depend on the thread count or scheduling.
+    split: usize,
+}
+
+/// One worker's buffers, reused across iterations (no allocation per assembly).
+pub(crate) struct Workspace {
+    /// Upper triangle of the worker's J^T W J (n x n) and its J^T W r.
+    h: Vec<f64>,
+    g: Vec<f64>,
+    /// One group's local rows (rows x nc), residuals, J^T J (nc x nc) and J^T r.
+    a: Vec<f64>,
+    r: Vec<f64>,
+    hl: Vec<f64>,
+    gl: Vec<f64>,
+    sc: Scratch,
 }
 
 impl Layout {
@@ -36,15 +52,19 @@ impl Layout {
             by_joint[fm.dominant[v].0 as usize].push(ci as u32);
         }
         let mut groups = Vec::new();
+        let mut cost = Vec::new();
         for members in by_joint.into_iter().filter(|m| !m.is_empty()) {
             let mut used = vec![false; nj];
+            let mut rows = 0usize;
             for &ci in &members {
-                let v = set.verts[corr[ci as usize].slot as usize] as usize;
+                let c = &corr[ci as usize];
+                let v = set.verts[c.slot as usize] as usize;
                 for &(j, _) in fm.influences(v) {
                     for &a in &fm.chains[j as usize] {
                         used[a as usize] = true;
                     }
                 }
+                rows += if c.is_plane() { 1 } else { 3 };
             }
             let mut cols: Vec<u16> = (0..4).collect();
             for (a, _) in used.iter().enumerate().filter(|(_, &u)| u) {
@@ -55,132 +75,141 @@ impl Layout {
             for (l, &c) in cols.iter().enumerate() {
                 map[c as usize] = l as u16;
             }
+            cost.push(rows as f64 * (cols.len() as f64).powi(2));
             groups.push(Group {
                 corr: members,
                 cols,
                 map,
             });
         }
-        Layout { groups, n }
+        let total: f64 = cost.iter().sum();
+        let mut split = groups.len();
+        let mut acc = 0.0;
+        for (gi, c) in cost.iter().enumerate() {
+            if acc + 0.5 * c >= 0.5 * total {
+                split = gi;
+                break;
+            }
+            acc += c;
+        }
+        Layout { groups, n, split }
     }
 
-    /// J^T W J and J^T W r at frame `fr`, with per-correspondence sqrt-weights `sw`.
+    /// Buffers for [`Layout::assemble`] (one per worker).
+    pub fn workspaces(&self, nj: usize) -> [Workspace; 2] {
+        let n = self.n;
+        [0, 1].map(|_| Workspace {
+            h: vec![0.0; n * n],
+            g: vec![0.0; n],
+            a: Vec::new(),
+            r: Vec::new(),
+            hl: Vec::new(),
+            gl: Vec::new(),
+            sc: Scratch::new(nj),
+        })
+    }
+
+    /// J^T W J (`h`, n x n row-major, both triangles) and J^T W r (`g`) at frame `fr`,
+    /// with per-correspondence sqrt-weights `sw`.
+    #[allow(clippy::too_many_arguments)]
     pub fn assemble(
         &self,
+        ws: &mut [Workspace; 2],
         fm: &FitModel,
         set: &VertexSet,
         fr: &Frame,
         corr: &[Corr],
         sw: &[f32],
-    ) -> (DMatrix<f64>, DVector<f64>) {
+        h: &mut [f64],
+        g: &mut [f64],
+    ) {
         let n = self.n;
-        let nj = fm.num_joints();
-        let (h, g) = self
-            .groups
-            .par_iter()
-            .fold(
-                || {
-                    (
-                        vec![0.0f64; n * n],
-                        vec![0.0f64; n],
-                        Scratch::new(nj),
-                        Vec::<f32>::new(),
-                        Vec::<f32>::new(),
-                    )
-                },
-                |(mut h, mut g, mut sc, mut a, mut r), grp| {
-                    let nc = grp.cols.len();
-                    let rows = 3 * grp.corr.len();
-                    a.clear();
-                    a.resize(rows * nc, 0.0);
-                    r.clear();
-                    r.resize(rows, 0.0);
-                    for (k, &ci) in grp.corr.iter().enumerate() {
-                        let c = &corr[ci as usize];
-                        let w = sw[ci as usize];
-                        let y = jacobian(
-                            fm,
-                            set,
-                            fr,
-                            c.slot as usize,
-                            w,
-                            &mut a[3 * k * nc..3 * (k + 1) * nc],
-                            &grp.map,
-                            &mut sc,
-                        );
-                        if c.is_plane() {
-                            // Point-to-plane: row 0 = n^T J, the other two rows zero.
-                            let n3 = c.normal;
-                            let blk = &mut a[3 * k * nc..3 * (k + 1) * nc];
-                            for j in 0..nc {
-                                let v =
-                                    n3[0] * blk[j] + n3[1] * blk[nc + j] + n3[2] * blk[2 * nc + j];
-                                blk[j] = v;
-                                blk[nc + j] = 0.0;
-                                blk[2 * nc + j] = 0.0;
-                            }
-                            r[3 * k] =
-                                (0..3).map(|q| (y[q] - c.target[q]) * n3[q]).sum::<f32>() * w;
-                            r[3 * k + 1] = 0.0;
-                            r[3 * k + 2] = 0.0;
-                        } else {
-                            for q in 0..3 {
-                                r[3 * k + q] = (y[q] - c.target[q]) * w;
-                            }
-                        }
-                    }
-                    // f64 products: J^T J squares J's condition number, and near-redundant
-                    // joints (twist bones, coincident heads) make f32 lose the Newton step.
-                    let a64: Vec<f64> = a.iter().map(|&x| x as f64).collect();
-                    let mut hl = vec![0.0f64; nc * nc];
-                    // SAFETY: a64 is rows x nc row-major; A^T is read with strides (1, nc); hl is nc x nc.
-                    unsafe {
-                        matrixmultiply::dgemm(
-                            nc,
-                            rows,
-                            nc,
-                            1.0,
-                            a64.as_ptr(),
-                            1,
-                            nc as isize,
-                            a64.as_ptr(),
-                            nc as isize,
-                            1,
-                            0.0,
-                            hl.as_mut_ptr(),
-                            nc as isize,
-                            1,
-                        );
-                    }
-                    for (li, &gi) in grp.cols.iter().enumerate() {
-                        let hrow = &mut h[gi as usize * n..(gi as usize + 1) * n];
-                        for (lj, &gj) in grp.cols.iter().enumerate() {
-                            hrow[gj as usize] += hl[li * nc + lj];
-                        }
-                    }
-                    let mut gl = vec![0.0f64; nc];
-                    for (row, &ri) in a64.chunks_exact(nc).zip(&r) {
-                        if ri != 0.0 {
-                            for (x, &aj) in gl.iter_mut().zip(row) {
-                                *x += aj * ri as f64;
-                            }
-                        }
-                    }
-                    for (li, &gi) in grp.cols.iter().enumerate() {
-                        g[gi as usize] += gl[li];
-                    }
-                    (h, g, sc, a, r)
-                },
-            )
-            .map(|(h, g, ..)| (h, g))
-            .reduce(
-                || (vec![0.0f64; n * n], vec![0.0f64; n]),
-                |(mut h1, mut g1), (h2, g2)| {
-                    h1.iter_mut().zip(&h2).for_each(|(a, b)| *a += b);
-                    g1.iter_mut().zip(&g2).for_each(|(a, b)| *a += b);
-                    (h1, g1)
-                },
-            );
-        (DMatrix::from_row_slice(n, n, &h), DVector::from_vec(g))
+        let (w0, w1) = ws.split_at_mut(1);
+        let (lo, hi) = self.groups.split_at(self.split);
+        // Two workers of about equal cost; with tiny work (few groups) the second
+        // costs little, and rayon runs both in turn when it has one thread.
+        rayon::join(
+            || work(lo, n, &mut w0[0], fm, set, fr, corr, sw),
+            || work(hi, n, &mut w1[0], fm, set, fr, corr, sw),
+        );
+        let (a, b) = (&w0[0], &w1[0]);
+        for i in 0..n {
+            for j in i..n {
+                let v = a.h[i * n + j] + b.h[i * n + j];
+                h[i * n + j] = v;
+                h[j * n + i] = v;
+            }
+            g[i] = a.g[i] + b.g[i];
+        }
+    }
+}
+
+/// One worker: the upper triangle of J^T W J and J^T W r over `groups`, into `ws.h`, `ws.g`.
+#[allow(clippy::too_many_arguments)]
+fn work(
+    groups: &[Group],
+    n: usize,
+    ws: &mut Workspace,
+    fm: &FitModel,
+    set: &VertexSet,
+    fr: &Frame,
+    corr: &[Corr],
+    sw: &[f32],
+) {
+    ws.h.fill(0.0);
+    ws.g.fill(0.0);
+    for grp in groups {
+        // Local rows padded to whole 4-lane vectors (zero columns) for the kernel.
+        let nc = grp.cols.len().div_ceil(4) * 4;
+        ws.a.clear();
+        ws.r.clear();
+        for &ci in &grp.corr {
+            let c = &corr[ci as usize];
+            let w = sw[ci as usize];
+            if w == 0.0 {
+                // Zero weight: zero rows, nothing to add.
+                continue;
+            }
+            let off = ws.a.len();
+            ws.a.resize(off + 3 * nc, 0.0);
+            let blk = &mut ws.a[off..];
+            let y = jacobian(fm, set, fr, c.slot as usize, w, blk, &grp.map, &mut ws.sc);
+            if c.is_plane() {
+                // Point-to-plane: one row, n^T J.
+                let n3 = c.normal.map(|x| x as f64);
+                let (r0, rest) = blk.split_at_mut(nc);
+                let (r1, r2) = rest.split_at(nc);
+                for ((x, &b), &c) in r0.iter_mut().zip(r1.iter()).zip(r2) {
+                    *x = n3[0] * *x + n3[1] * b + n3[2] * c;
+                }
+                ws.a.truncate(off + nc);
+                let e = (0..3)
+                    .map(|q| (y[q] - c.target[q]) * c.normal[q])
+                    .sum::<f32>()
+                    * w;
+                ws.r.push(e as f64);
+            } else {
+                for q in 0..3 {
+                    ws.r.push(((y[q] - c.target[q]) * w) as f64);
+                }
+            }
+        }
+        if ws.r.is_empty() {
+            continue;
+        }
+        // f64 products: J^T J squares J's condition number, and near-redundant joints
+        // (twist bones, coincident heads) make f32 lose the Newton step.
+        ws.hl.clear();
+        ws.hl.resize(nc * nc, 0.0);
+        ws.gl.clear();
+        ws.gl.resize(nc, 0.0);
+        dense::syrk_upper(&ws.a, &ws.r, nc, &mut ws.hl, &mut ws.gl);
+        for (li, &gi) in grp.cols.iter().enumerate() {
+            let hrow = &mut ws.h[gi as usize * n..(gi as usize + 1) * n];
+            for (lj, &gj) in grp.cols.iter().enumerate().skip(li) {
+                hrow[gj as usize] += ws.hl[li * nc + lj];
+            }
+            ws.g[gi as usize] += ws.gl[li];
+        }
     }
 }

@@ -1,6 +1,7 @@
 //! Per-model data precomputed once and reused by every fit: the fitting rig's
 //! kinematic chains, compact skin weights, per-vertex dominant joints.
 
+use crate::eval::VertexSet;
 use crate::FitError;
 use densebody_body::BodyModel;
 
@@ -24,6 +25,9 @@ pub struct FitModel<'a> {
     pub(crate) dominant: Vec<(u16, f32)>,
     /// `subsample(all usable, DEFAULT_SUBSAMPLE)`, cached: the common case.
     pub(crate) default_subsample: Vec<u32>,
+    /// The vertex data of `default_subsample` with all shape directions, cached: the
+    /// gather from the V-strided shape basis costs a few percent of a fit.
+    pub(crate) default_set: VertexSet,
     /// Pose-corrective features (9 (J-1)) or 0 without correctives.
     pub(crate) num_pose_features: usize,
 }
@@ -157,8 +161,10 @@ impl<'a> FitModel<'a> {
             dominant,
             num_pose_features,
             default_subsample: Vec::new(),
+            default_set: VertexSet::empty(),
         };
         fm.default_subsample = fm.subsample_uncached(&vec![true; nv], DEFAULT_SUBSAMPLE);
+        fm.default_set = VertexSet::new(&fm, fm.default_subsample.clone(), model.num_shapes);
         Ok(fm)
     }
 

@@ -97,8 +97,12 @@ pub(crate) fn weighted_mean_median(d: &mut [(f64, f64)]) -> (f64, f64) {
     }
     let ws: f64 = d.iter().map(|x| x.1).sum();
     let mean = d.iter().map(|x| x.0 * x.1).sum::<f64>() / ws.max(1e-300);
-    d.sort_by(|a, b| a.0.total_cmp(&b.0));
-    (mean, d[d.len() / 2].0)
+    let mid = d.len() / 2;
+    let med = d
+        .select_nth_unstable_by(mid, |a, b| a.0.total_cmp(&b.0))
+        .1
+         .0;
+    (mean, med)
 }
 
 /// Poses the full model at the solver state (through the body crate's own LBS).

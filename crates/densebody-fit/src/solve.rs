@@ -1,11 +1,12 @@
 //! Levenberg-Marquardt on iteratively re-weighted least squares (robust rho), with a
 //! shape prior, a weak pose prior and soft joint limits.
 
+use crate::dense;
 use crate::eval::{num_params, pose_input, Frame, State, VertexSet};
 use crate::normal::Layout;
 use crate::prepared::FitModel;
 use crate::Robust;
-use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector3};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 use rayon::prelude::*;
 
 /// One residual: slot `slot` of the vertex set should land on `target` (input frame),
@@ -113,16 +114,17 @@ fn prior(
     fm: &FitModel,
     st: &State,
     o: &SolveOptions,
-    mut hg: Option<(&mut DMatrix<f64>, &mut DVector<f64>)>,
+    mut hg: Option<(&mut [f64], &mut [f64])>,
 ) -> f64 {
     let nj = fm.num_joints();
+    let n = num_params(nj, st.beta.len());
     let mut e = 0.0;
     if !o.fix_shape {
         for (kk, &b) in st.beta.iter().enumerate() {
             e += 0.5 * o.beta_prior * b * b;
             if let Some((h, g)) = hg.as_mut() {
                 let col = 4 + 3 * nj + kk;
-                h[(col, col)] += o.beta_prior;
+                h[col * n + col] += o.beta_prior;
                 g[col] += o.beta_prior * b;
             }
         }
@@ -158,7 +160,7 @@ fn prior(
                 for i in 0..3 {
                     g[base + i] += wts[a] * res[a] * row[i];
                     for j in 0..3 {
-                        h[(base + i, base + j)] += wts[a] * row[i] * row[j];
+                        h[(base + i) * n + base + j] += wts[a] * row[i] * row[j];
                     }
                 }
             }
@@ -177,7 +179,7 @@ fn data_cost(norms: &[f32], corr: &[Corr], robust: Robust, s_ref: f64, c2: f64, 
         * inv
 }
 
-fn apply(st: &State, d: &DVector<f64>, nj: usize) -> State {
+fn apply(st: &State, d: &[f64], nj: usize) -> State {
     let mut s = st.clone();
     s.log_s += d[0];
     s.t += Vector3::new(d[1], d[2], d[3]);
@@ -204,6 +206,11 @@ pub(crate) fn solve(
     let n = num_params(nj, k);
     let wsum: f64 = corr.iter().map(|c| c.weight as f64).sum::<f64>().max(1e-12);
     let layout = Layout::new(fm, set, corr);
+    let mut ws = layout.workspaces(nj);
+    let mut h = vec![0.0f64; n * n];
+    let mut g = vec![0.0f64; n];
+    let mut diag = vec![0.0f64; n];
+    let mut chol = Vec::new();
     let mut sw = vec![0.0f32; corr.len()];
     let mut lambda = 1e-4;
     let mut stats = SolveStats {
@@ -232,7 +239,7 @@ pub(crate) fn solve(
         for ((w, cr), &nrm) in sw.iter_mut().zip(corr).zip(&norms) {
             *w = (cr.weight as f64 * rho(robust, (nrm as f64).powi(2), c2).1 * scale).sqrt() as f32;
         }
-        let (mut h, mut g) = layout.assemble(fm, set, &fr, corr, &sw);
+        layout.assemble(&mut ws, fm, set, &fr, corr, &sw, &mut h, &mut g);
         let mut evals = 0;
         let cost0 = data_cost(&norms, corr, robust, o.s_ref, c2, wsum)
             + prior(fm, st, o, Some((&mut h, &mut g)));
@@ -244,27 +251,29 @@ pub(crate) fn solve(
             fixed.extend(4 + 3 * nj..n);
         }
         for &f in &fixed {
-            h.row_mut(f).fill(0.0);
-            h.column_mut(f).fill(0.0);
-            h[(f, f)] = 1.0;
+            h[f * n..(f + 1) * n].fill(0.0);
+            for i in 0..n {
+                h[i * n + f] = 0.0;
+            }
+            h[f * n + f] = 1.0;
             g[f] = 0.0;
         }
         let mut accepted = false;
         while lambda < 1e10 {
-            let mut hd = h.clone();
-            for i in 0..n {
-                hd[(i, i)] += lambda * h[(i, i)] + 1e-12;
+            for (i, x) in diag.iter_mut().enumerate() {
+                *x = lambda * h[i * n + i] + 1e-12;
             }
-            let Some(ch) = hd.cholesky() else {
+            let Some(mut d) = dense::cholesky_solve(&h, &diag, &g, &mut chol) else {
                 lambda *= 10.0;
                 continue;
             };
-            let mut d = -ch.solve(&g);
+            d.iter_mut().for_each(|x| *x = -*x);
             // Trust region on joint rotations: no joint turns by more than 0.5 rad a step.
             for c in 0..nj {
-                let nrm = d.rows(4 + 3 * c, 3).norm();
+                let dj = &mut d[4 + 3 * c..7 + 3 * c];
+                let nrm = dj.iter().map(|x| x * x).sum::<f64>().sqrt();
                 if nrm > 0.5 {
-                    d.rows_mut(4 + 3 * c, 3).scale_mut(0.5 / nrm);
+                    dj.iter_mut().for_each(|x| *x *= 0.5 / nrm);
                 }
             }
             let cand = apply(st, &d, nj);
