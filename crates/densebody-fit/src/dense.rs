@@ -109,13 +109,18 @@ fn syrk3<const F: bool>(blk: &[f64], rr: [f64; 3], ld: usize, h: &mut [f64], g: 
     axpy3::<F>(&mut g[..ld], rr, a0, a1, a2);
 }
 
-/// Upper triangle of `h` += A^T A, `g` += A^T r (see `syrk_body`).
+/// Column padding the callers give `syrk_upper` (the AVX2 tiles are 8 wide).
+pub(crate) const PAD: usize = 8;
+
+/// Upper triangle of `h` += A^T A, `g` += A^T r, for `a` (rows x nc, row-major, `nc` a
+/// multiple of [`PAD`]); entries below the diagonal near it may be written too.
 pub(crate) fn syrk_upper(a: &[f64], r: &[f64], nc: usize, h: &mut [f64], g: &mut [f64]) {
-    assert!(nc.is_multiple_of(L) && a.len() == r.len() * nc && h.len() >= nc * nc && g.len() >= nc);
+    assert!(nc.is_multiple_of(PAD) && a.len() == r.len() * nc);
+    assert!(h.len() >= nc * nc && g.len() >= nc);
     #[cfg(target_arch = "x86_64")]
     if has_fma() {
-        // SAFETY: AVX2 and FMA were detected at run time.
-        return unsafe { x86::syrk(a, r, nc, h, g) };
+        // SAFETY: AVX2 and FMA were detected at run time; sizes checked above.
+        return unsafe { x86::syrk_tiles(a, r, nc, h, g) };
     }
     syrk_body::<false>(a, r, nc, h, g)
 }
@@ -123,43 +128,77 @@ pub(crate) fn syrk_upper(a: &[f64], r: &[f64], nc: usize, h: &mut [f64], g: &mut
 /// Cholesky factor of the symmetric `h` (n x n, row-major, both triangles) plus
 /// `diag` on the diagonal, into `l` (lower, row-major with row stride `n + L`; the
 /// rest is scratch). False when not positive definite (a pivot <= 0 or not finite).
-/// Right-looking: each column's update is an axpy over contiguous row segments,
-/// throughput-bound (dot products over the rows are FMA-latency-bound at these
-/// sizes); segments run to whole vectors past the diagonal, into the unused upper part.
+/// Right-looking in panels of `L` columns: a panel is factored column by column,
+/// then the trailing rows get one rank-`L` update each, an axpy over a contiguous
+/// row segment (throughput-bound, where dot products over the rows are
+/// FMA-latency-bound at these sizes). Segments run to whole vectors past the
+/// diagonal, into the unused upper part.
 #[inline(always)]
 fn cholesky_body<const F: bool>(
     h: &[f64],
     diag: &[f64],
     n: usize,
     l: &mut [f64],
-    col: &mut [f64],
+    cols: &mut [f64],
 ) -> bool {
     let ld = n + L;
     for i in 0..n {
         l[i * ld..i * ld + n].copy_from_slice(&h[i * n..(i + 1) * n]);
         l[i * ld + i] += diag[i];
     }
-    col.fill(0.0);
-    for k in 0..n {
-        let d = l[k * ld + k];
-        if !(d > 0.0 && d.is_finite()) {
-            return false;
+    for kb in (0..n).step_by(L) {
+        let ke = (kb + L).min(n);
+        // The panel: columns kb..ke, updated only among themselves.
+        for k in kb..ke {
+            let d = l[k * ld + k];
+            if !(d > 0.0 && d.is_finite()) {
+                return false;
+            }
+            let lkk = d.sqrt();
+            l[k * ld + k] = lkk;
+            for i in k + 1..n {
+                l[i * ld + k] /= lkk;
+                let f = l[i * ld + k];
+                for j in k + 1..ke.min(i + 1) {
+                    l[i * ld + j] -= f * l[j * ld + k];
+                }
+            }
         }
-        let lkk = d.sqrt();
-        l[k * ld + k] = lkk;
-        for i in k + 1..n {
-            let v = l[i * ld + k] / lkk;
-            l[i * ld + k] = v;
-            col[i] = v;
+        // The panel's columns, contiguous (zero outside ke..n).
+        cols.fill(0.0);
+        for q in 0..ke - kb {
+            for i in ke..n {
+                cols[q * ld + i] = l[i * ld + kb + q];
+            }
         }
-        for i in k + 1..n {
-            let f = -col[i];
-            let len = (i - k).div_ceil(L) * L;
-            let row = &mut l[i * ld + k + 1..i * ld + k + 1 + len];
-            let c = &col[k + 1..k + 1 + len];
-            for (xc, cc) in row.chunks_exact_mut(L).zip(c.chunks_exact(L)) {
+        let (c0, c123) = cols.split_at(ld);
+        let (c1, c23) = c123.split_at(ld);
+        let (c2, c3) = c23.split_at(ld);
+        for i in ke..n {
+            let mut f = [0.0f64; L];
+            for (q, fq) in f.iter_mut().enumerate().take(ke - kb) {
+                *fq = -l[i * ld + kb + q];
+            }
+            let len = (i + 1 - ke).div_ceil(L) * L;
+            let row = &mut l[i * ld + ke..i * ld + ke + len];
+            let r = ke..ke + len;
+            let chunks = row
+                .chunks_exact_mut(L)
+                .zip(c0[r.clone()].chunks_exact(L))
+                .zip(c1[r.clone()].chunks_exact(L))
+                .zip(c2[r.clone()].chunks_exact(L))
+                .zip(c3[r].chunks_exact(L));
+            for ((((x, a), b), c), d) in chunks {
                 for q in 0..L {
-                    xc[q] = fmadd::<F>(f, cc[q], xc[q]);
+                    x[q] = fmadd::<F>(
+                        f[3],
+                        d[q],
+                        fmadd::<F>(
+                            f[2],
+                            c[q],
+                            fmadd::<F>(f[1], b[q], fmadd::<F>(f[0], a[q], x[q])),
+                        ),
+                    );
                 }
             }
         }
@@ -196,7 +235,7 @@ pub(crate) fn cholesky_solve(
     let n = b.len();
     assert!(h.len() == n * n && d.len() == n);
     let ld = n + L;
-    l.resize(n * ld + ld, 0.0);
+    l.resize((n + L) * ld, 0.0);
     let (l, col) = l.split_at_mut(n * ld);
     let mut x = b.to_vec();
     #[cfg(target_arch = "x86_64")]
@@ -213,11 +252,46 @@ pub(crate) fn cholesky_solve(
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
+    use std::arch::x86_64::*;
+
+    /// Register-tiled `syrk_upper`: 4 x 8 tiles of `h` on and above the diagonal
+    /// (8 accumulators), each over all rows: per row 2 loads and 4 broadcasts feed 8
+    /// FMAs, where the row-by-row update loads and stores `h` for every 3 FMAs.
+    ///
     /// # Safety
-    /// AVX2 + FMA available.
+    /// AVX2 + FMA available; `nc % 8 == 0`, `a` is `r.len() x nc`, `h` >= nc x nc, `g` >= nc.
     #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn syrk(a: &[f64], r: &[f64], nc: usize, h: &mut [f64], g: &mut [f64]) {
-        super::syrk_body::<true>(a, r, nc, h, g)
+    pub unsafe fn syrk_tiles(a: &[f64], r: &[f64], nc: usize, h: &mut [f64], g: &mut [f64]) {
+        let rows = r.len();
+        let ap = a.as_ptr();
+        let hp = h.as_mut_ptr();
+        for i0 in (0..nc).step_by(4) {
+            for j0 in ((i0 & !7)..nc).step_by(8) {
+                let mut c = [[_mm256_setzero_pd(); 2]; 4];
+                for k in 0..rows {
+                    let row = ap.add(k * nc);
+                    let b0 = _mm256_loadu_pd(row.add(j0));
+                    let b1 = _mm256_loadu_pd(row.add(j0 + 4));
+                    for (q, cq) in c.iter_mut().enumerate() {
+                        let x = _mm256_broadcast_sd(&*row.add(i0 + q));
+                        cq[0] = _mm256_fmadd_pd(x, b0, cq[0]);
+                        cq[1] = _mm256_fmadd_pd(x, b1, cq[1]);
+                    }
+                }
+                for (q, cq) in c.iter().enumerate() {
+                    let p = hp.add((i0 + q) * nc + j0);
+                    _mm256_storeu_pd(p, _mm256_add_pd(_mm256_loadu_pd(p), cq[0]));
+                    _mm256_storeu_pd(p.add(4), _mm256_add_pd(_mm256_loadu_pd(p.add(4)), cq[1]));
+                }
+            }
+        }
+        for (row, &rk) in a.chunks_exact(nc).zip(r) {
+            if rk != 0.0 {
+                for (gv, &b) in g[..nc].iter_mut().zip(row) {
+                    *gv = rk.mul_add(b, *gv);
+                }
+            }
+        }
     }
 
     /// # Safety
@@ -254,7 +328,7 @@ mod tests {
     /// zero rows skipped).
     #[test]
     fn syrk_matches_naive() {
-        let (rows, nc) = (8, 12);
+        let (rows, nc) = (8, 16);
         let mut s = 1;
         let mut a: Vec<f64> = (0..rows * nc).map(|_| lcg(&mut s)).collect();
         for q in 0..3 {

@@ -159,8 +159,8 @@ fn work(
     ws.h.fill(0.0);
     ws.g.fill(0.0);
     for grp in groups {
-        // Local rows padded to whole 4-lane vectors (zero columns) for the kernel.
-        let nc = grp.cols.len().div_ceil(4) * 4;
+        // Local rows padded to whole vectors (zero columns) for the kernel.
+        let nc = grp.cols.len().div_ceil(dense::PAD) * dense::PAD;
         ws.a.clear();
         ws.r.clear();
         for &ci in &grp.corr {

@@ -1,11 +1,13 @@
 //! The fit result: parameters, posed meshes and joints in both frames, residuals.
 
+use crate::eval::Frame;
 use crate::eval::State;
 use crate::prepared::FitModel;
 use crate::solve::SolveStats;
 use crate::FitError;
 use densebody_body::Pose;
 use nalgebra::{Matrix3, Rotation3, Vector3};
+use rayon::prelude::*;
 
 /// What a fit produced. "Model frame" is the body model's metric frame (metres); the
 /// input frame is `input = scale * rotation * model + translation`.
@@ -105,7 +107,53 @@ pub(crate) fn weighted_mean_median(d: &mut [(f64, f64)]) -> (f64, f64) {
     (mean, med)
 }
 
-/// Poses the full model at the solver state (through the body crate's own LBS).
+/// Vertices per chunk of the full-mesh posing (blend arrays of a chunk stay in L1/L2).
+const POSE_CHUNK: usize = 1024;
+
+/// The full mesh posed at frame `fr` (model frame), the same linear blend skinning as
+/// the body crate's `BodyModel::pose`: shape and pose blends as contiguous axpys over
+/// a chunk of vertices (the bases are direction-major), then the skinning; chunks in
+/// parallel. (`BodyModel::pose` is serial and was ~5 % of a fit.)
+fn pose_all(fm: &FitModel, fr: &Frame) -> Vec<[f32; 3]> {
+    let m = fm.model;
+    let nv = m.num_vertices();
+    let mut out = vec![[0.0f32; 3]; nv];
+    out.par_chunks_mut(POSE_CHUNK)
+        .enumerate()
+        .for_each(|(ci, oc)| {
+            let v0 = ci * POSE_CHUNK;
+            let len = oc.len();
+            let mut x: Vec<f32> = m.template[v0..v0 + len].iter().flatten().copied().collect();
+            let mut blend = |dirs: &[f32], f: usize, c: f32| {
+                let d = &dirs[(f * nv + v0) * 3..(f * nv + v0 + len) * 3];
+                for (xi, &di) in x.iter_mut().zip(d) {
+                    *xi += c * di;
+                }
+            };
+            for (kk, &b) in fr.beta.iter().enumerate() {
+                blend(&m.shape_dirs, kk, b);
+            }
+            if let Some(pd) = &m.pose_dirs {
+                for (f, &c) in fr.feat.iter().enumerate() {
+                    if c != 0.0 {
+                        blend(&pd.dirs, f, c);
+                    }
+                }
+            }
+            for (o, (out, xv)) in oc.iter_mut().zip(x.chunks_exact(3)).enumerate() {
+                let xv = Vector3::new(xv[0], xv[1], xv[2]);
+                let mut p = Vector3::zeros();
+                for &(c, w) in fm.influences(v0 + o) {
+                    let c = c as usize;
+                    p += (fr.w[c] * (xv - fr.rest[c]) + fr.g[c]) * w;
+                }
+                *out = [p.x, p.y, p.z];
+            }
+        });
+    out
+}
+
+/// Poses the full model at the solver state.
 pub(crate) fn finish(fm: &FitModel, st: &State, stats: SolveStats) -> Result<FitResult, FitError> {
     let model = fm.model;
     let theta: Vec<[f32; 3]> = st
@@ -117,11 +165,13 @@ pub(crate) fn finish(fm: &FitModel, st: &State, stats: SolveStats) -> Result<Fit
         })
         .collect();
     let beta: Vec<f32> = st.beta.iter().map(|&b| b as f32).collect();
-    let pose = Pose {
-        rotations: theta.clone(),
-        translation: [0.0; 3],
-    };
-    let posed = model.pose(fm.rig, &beta, &pose)?;
+    if theta.iter().flatten().chain(&beta).any(|x| !x.is_finite()) || !st.log_s.is_finite() {
+        // What `BodyModel::pose` would say (a diverged solve).
+        return Err(densebody_body::BodyError::Param("pose contains NaN or inf".into()).into());
+    }
+    let fr = Frame::new(fm, st);
+    let vertices_model = pose_all(fm, &fr);
+    let joints_model: Vec<[f32; 3]> = fr.g.iter().map(|g| [g.x, g.y, g.z]).collect();
     let s = st.log_s.exp() as f32;
     let r0 = st.r0.cast::<f32>();
     let t = st.t.cast::<f32>();
@@ -129,7 +179,7 @@ pub(crate) fn finish(fm: &FitModel, st: &State, stats: SolveStats) -> Result<Fit
         let q = r0 * Vector3::from(*p) * s + t;
         [q.x, q.y, q.z]
     };
-    let smpl24_model = model.smpl24_joints(&posed.joints);
+    let smpl24_model = model.smpl24_joints(&joints_model);
     Ok(FitResult {
         scale: s,
         rotation: [0, 1, 2].map(|i| [0, 1, 2].map(|j| r0[(i, j)])),
@@ -137,10 +187,10 @@ pub(crate) fn finish(fm: &FitModel, st: &State, stats: SolveStats) -> Result<Fit
         beta,
         theta,
         rig: fm.rig,
-        vertices_input: posed.vertices.iter().map(map).collect(),
+        vertices_input: vertices_model.par_iter().map(map).collect(),
         smpl24_input: smpl24_model.iter().map(map).collect(),
-        vertices_model: posed.vertices,
-        joints_model: posed.joints,
+        vertices_model,
+        joints_model,
         smpl24_model,
         residual_mm: f32::NAN,
         residual_median_mm: f32::NAN,
