@@ -148,19 +148,24 @@ fn cholesky_body<const F: bool>(
     }
     for kb in (0..n).step_by(L) {
         let ke = (kb + L).min(n);
-        // The panel: columns kb..ke, updated only among themselves.
-        for k in kb..ke {
-            let d = l[k * ld + k];
-            if !(d > 0.0 && d.is_finite()) {
-                return false;
-            }
-            let lkk = d.sqrt();
-            l[k * ld + k] = lkk;
-            for i in k + 1..n {
-                l[i * ld + k] /= lkk;
-                let f = l[i * ld + k];
-                for j in k + 1..ke.min(i + 1) {
-                    l[i * ld + j] -= f * l[j * ld + k];
+        // The panel (columns kb..ke) row by row: each row's panel entries are
+        // contiguous, and pivots are applied as reciprocals (no division latency chain).
+        let mut inv = [0.0f64; L];
+        for i in kb..n {
+            for k in kb..ke.min(i + 1) {
+                let mut s = l[i * ld + k];
+                for q in kb..k {
+                    s -= l[i * ld + q] * l[k * ld + q];
+                }
+                if k == i {
+                    if !(s > 0.0 && s.is_finite()) {
+                        return false;
+                    }
+                    let d = s.sqrt();
+                    l[i * ld + i] = d;
+                    inv[i - kb] = 1.0 / d;
+                } else {
+                    l[i * ld + k] = s * inv[k - kb];
                 }
             }
         }
