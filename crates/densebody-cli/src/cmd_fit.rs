@@ -72,7 +72,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "npz" => fit_npz(&model, &fit).with_context(|| format!("encoding {}", out.display()))?,
         _ => obj_text(&fit.vertices_input, &model.faces).into_bytes(),
     };
-    write_atomic(out, &bytes)?;
+    densebody_cli::batch::write_atomic(out, &bytes)?;
     if args.json {
         println!(
             "{}",
@@ -224,12 +224,6 @@ fn obj_text(v: &[[f32; 3]], f: &[[u32; 3]]) -> String {
         s += &format!("f {} {} {}\n", t[0] + 1, t[1] + 1, t[2] + 1);
     }
     s
-}
-
-/// Writes via a temporary file in the same folder, then renames (the batch helper).
-fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    densebody_cli::batch::write_atomic(path, bytes)?;
-    Ok(())
 }
 
 /// One .npy member: little-endian `dtype` data of `shape`.
