@@ -188,20 +188,27 @@ fn plan(g: &ConvGeom, min_h: usize) -> (Vec<Unit>, Vec<Unit>) {
     while bh > min_h.max(1) && g.n * g.ho.div_ceil(bh) < want_units {
         bh = (bh / 2).max(min_h.max(1));
     }
+    split_bands(g.n, g.ho, bh, |b, oh0, oh1| Unit { b, oh0, oh1 })
+}
+
+/// Cuts `rows` rows of each of `n` images into bands of `bh` rows (the last one
+/// shorter) and deals them alternately into (even, odd): same-phase bands of one
+/// image never touch, so each phase can scatter into shared gradients in parallel.
+pub(super) fn split_bands<T>(
+    n: usize,
+    rows: usize,
+    bh: usize,
+    band: impl Fn(usize, usize, usize) -> T,
+) -> (Vec<T>, Vec<T>) {
     let (mut even, mut odd) = (Vec::new(), Vec::new());
-    for b in 0..g.n {
-        let mut oh0 = 0;
-        let mut i = 0;
-        while oh0 < g.ho {
-            let oh1 = (oh0 + bh).min(g.ho);
-            let u = Unit { b, oh0, oh1 };
+    for b in 0..n {
+        for (i, r0) in (0..rows).step_by(bh).enumerate() {
+            let u = band(b, r0, (r0 + bh).min(rows));
             if i % 2 == 0 {
                 even.push(u)
             } else {
                 odd.push(u)
             }
-            oh0 = oh1;
-            i += 1;
         }
     }
     (even, odd)

@@ -15,7 +15,7 @@
 //! Backward: gather `dY` into the same `4 Cout` patch layout, `dWc = P^T dZ`
 //! (mapped back onto the 3x3 taps), `dP = dZ Wc^T` and a 2x2 col2im.
 
-use super::conv::{ConvGeom, Epilogue, ThreadBufs, Workspace};
+use super::conv::{split_bands, ConvGeom, Epilogue, ThreadBufs, Workspace};
 use super::gemm::{gemm, Mat};
 use super::par::{run_units, SyncPtr};
 use rayon::prelude::*;
@@ -258,22 +258,7 @@ fn plan(g: &ConvGeom, min_h: usize) -> (Vec<Band>, Vec<Band>) {
     while bh > min_h && g.n * rows.div_ceil(bh) < want {
         bh = (bh / 2).max(min_h);
     }
-    let (mut even, mut odd) = (Vec::new(), Vec::new());
-    for b in 0..g.n {
-        let (mut p0, mut i) = (0, 0);
-        while p0 < rows {
-            let p1 = (p0 + bh).min(rows);
-            let band = Band { b, p0, p1 };
-            if i % 2 == 0 {
-                even.push(band)
-            } else {
-                odd.push(band)
-            }
-            p0 = p1;
-            i += 1;
-        }
-    }
-    (even, odd)
+    split_bands(g.n, rows, bh, |b, p0, p1| Band { b, p0, p1 })
 }
 
 /// Forward with precomputed phase weights `wc` ([`combine_weights`]).
