@@ -9,7 +9,8 @@ usage: python3 tools/bench/side_by_side.py [--torch-python PY] [--densebody BIN]
 --threads N runs both frameworks with N threads (RAYON_NUM_THREADS for ours, the
 reference through tools/bench/torch_threads.py); the default is the reference's 2.
 The torch interpreter needs torch (and onnxruntime for --onnx); default
-/tmp/annyenv/bin/python. The densebody binary defaults to target/release/densebody.
+tools/.venv-torch/bin/python (set up: python3 -m venv tools/.venv-torch &&
+tools/.venv-torch/bin/pip install torch onnx onnxruntime; ~5 GB). The densebody binary defaults to target/release/densebody.
 Ratios are densebody time / torch time (< 1 means densebody is faster).
 """
 import argparse, json, os, subprocess, sys, time
@@ -62,7 +63,7 @@ def torch(py, mode, res, batch, reps, variant="default"):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--torch-python", default="/tmp/annyenv/bin/python")
+    ap.add_argument("--torch-python", default=os.path.join(ROOT, "tools", ".venv-torch", "bin", "python"))
     ap.add_argument("--densebody", default=os.path.join(ROOT, "target", "release", "densebody"))
     ap.add_argument("--reps", type=int, default=10)
     ap.add_argument("--train-reps", type=int, default=3)
