@@ -125,6 +125,9 @@ pub(crate) fn similarity(
     Ok(sim)
 }
 
+/// Most vertices per joint in the per-part Procrustes.
+const MAX_PART_POINTS: usize = 96;
+
 /// Rotation taking direction `a` to direction `b` by the shortest arc.
 fn swing(a: &Vector3<f64>, b: &Vector3<f64>) -> Matrix3<f64> {
     nalgebra::Rotation3::rotation_between(a, b)
@@ -172,6 +175,13 @@ pub(crate) fn part_rotations(
                 *mem = strict;
                 break;
             }
+        }
+        // An evenly strided sample fixes a rigid rotation as well as the whole part.
+        if mem.len() > MAX_PART_POINTS {
+            let step = mem.len() as f64 / MAX_PART_POINTS as f64;
+            *mem = (0..MAX_PART_POINTS)
+                .map(|i| mem[(i as f64 * step) as usize])
+                .collect();
         }
     }
     let mut children: Vec<Vec<usize>> = vec![Vec::new(); nj];
@@ -267,22 +277,28 @@ pub(crate) fn part_rotations(
     (local, root_offset)
 }
 
-/// The full closed-form initial state.
+/// The full closed-form initial state; the similarity uses the vertices `sub` (usable,
+/// well spread), the part rotations every usable vertex.
 pub(crate) fn initial_state(
     fm: &FitModel,
     targets: &[Vector3<f64>],
     w: &[f64],
+    sub: &[u32],
     k: usize,
     rotation: Option<Matrix3<f64>>,
     scale: Option<f64>,
 ) -> Result<State, FitError> {
     let model = fm.model;
-    let x: Vec<Vector3<f64>> = model
-        .template
-        .iter()
-        .map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64))
-        .collect();
-    let sim = similarity(&x, targets, w, rotation, scale)?;
+    // The similarity only starts the fit: a well-spread subset determines it as well
+    // as every vertex does, at a tenth of the cost.
+    let xv = |v: u32| {
+        let p = model.template[v as usize];
+        Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+    };
+    let x: Vec<Vector3<f64>> = sub.iter().map(|&v| xv(v)).collect();
+    let y: Vec<Vector3<f64>> = sub.iter().map(|&v| targets[v as usize]).collect();
+    let ws: Vec<f64> = sub.iter().map(|&v| w[v as usize]).collect();
+    let sim = similarity(&x, &y, &ws, rotation, scale)?;
     let rig = &model.rigs[fm.rig];
     let rest_joints: Vec<Vector3<f64>> = rig
         .joint_template

@@ -29,7 +29,7 @@ pub mod synthetic;
 pub mod testing;
 
 pub use mesh::{fit_mesh, validate_mesh, MeshFitOptions};
-pub use prepared::{FitModel, DEFAULT_SUBSAMPLE};
+pub use prepared::{FitModel, DEFAULT_COARSE_SUBSAMPLE, DEFAULT_SUBSAMPLE};
 pub use result::FitResult;
 
 use eval::VertexSet;
@@ -70,6 +70,9 @@ pub struct FitOptions {
     pub iterations: usize,
     /// Vertices used by the iterations (0 = all); the final residual uses all.
     pub subsample: usize,
+    /// Vertices of a coarse first pass (0 = none; skipped unless `subsample` is at
+    /// least twice as many). The fine pass on `subsample` decides the result.
+    pub coarse_subsample: usize,
     /// Shape directions fitted (None = all of the model's).
     pub num_shapes: Option<usize>,
     /// Do not fit the shape (beta stays 0).
@@ -98,6 +101,7 @@ impl Default for FitOptions {
             robust: Robust::GemanMcClure,
             iterations: 30,
             subsample: DEFAULT_SUBSAMPLE,
+            coarse_subsample: DEFAULT_COARSE_SUBSAMPLE,
             num_shapes: None,
             fix_shape: false,
             scale: None,
@@ -149,6 +153,8 @@ impl FitOptions {
             s_ref,
             c_min: 5e-3,
             tolerance: self.tolerance,
+            start_scale: None,
+            step_tolerance: STEP_TOLERANCE_M,
         })
     }
 
@@ -252,29 +258,46 @@ pub fn fit_vertices_prepared(
             }
         })
         .collect();
-    let mut st = init::initial_state(fm, &tv, &w, k, opts.rotation_f64()?, opts.scale_f64()?)?;
-    let so = opts.solve_options(fm.num_joints(), st.log_s.exp())?;
     let verts = fm.subsample(&usable, opts.subsample);
-    let built;
-    let set = if k == fm.default_set.k && verts == fm.default_set.verts {
-        &fm.default_set
-    } else {
-        built = VertexSet::new(fm, verts, k);
-        &built
-    };
-    let corr: Vec<Corr> = set
-        .verts
-        .iter()
-        .enumerate()
-        .map(|(i, &v)| Corr {
-            slot: i as u32,
-            target: targets[v as usize],
-            weight: w[v as usize] as f32,
-            normal: [0.0; 3],
-        })
-        .collect();
+    let mut st = init::initial_state(
+        fm,
+        &tv,
+        &w,
+        &verts,
+        k,
+        opts.rotation_f64()?,
+        opts.scale_f64()?,
+    )?;
+    let so = opts.solve_options(fm.num_joints(), st.log_s.exp())?;
+    let mut built = None;
+    let set = cached_or_new(fm, &fm.default_set, verts, k, &mut built);
+    let corr = correspondences(set, targets, &w);
     let t_init = t0.elapsed();
-    let stats = solve::solve(fm, set, &corr, &mut st, &so);
+    // Coarse pass first (a third of the rows), when the fine set is clearly larger:
+    // the far-from-solution iterations need no more; the fine pass then converges in
+    // a few iterations and decides the result alone.
+    let mut coarse_stats = None;
+    let coarse_n = opts.coarse_subsample;
+    if coarse_n > 0 && set.verts.len() >= 2 * coarse_n {
+        let cverts = fm.subsample(&usable, coarse_n);
+        let mut cbuilt = None;
+        let cset = cached_or_new(fm, &fm.coarse_set, cverts, k, &mut cbuilt);
+        let ccorr = correspondences(cset, targets, &w);
+        let mut cso = so.clone();
+        cso.tolerance = cso.tolerance.max(COARSE_TOLERANCE);
+        cso.iterations = COARSE_ITERATIONS;
+        coarse_stats = Some(solve::solve(fm, cset, &ccorr, &mut st, &cso));
+    }
+    let t_coarse = t0.elapsed();
+    // The fine pass keeps the coarse pass's robust scale rather than shrinking it anew.
+    let mut so = so;
+    so.start_scale = coarse_stats
+        .map(|c| c.robust_scale)
+        .filter(|c| c.is_finite());
+    let mut stats = solve::solve(fm, set, &corr, &mut st, &so);
+    if let Some(c) = coarse_stats {
+        stats.iterations += c.iterations;
+    }
     let t_solve = t0.elapsed();
     tracing::debug!(
         iterations = stats.iterations,
@@ -284,6 +307,46 @@ pub fn fit_vertices_prepared(
     );
     let mut res = result::finish(fm, &st, stats)?;
     res.set_residual(targets, &w);
-    tracing::debug!(?t_init, ?t_solve, total = ?t0.elapsed(), "fit_vertices timing");
+    tracing::debug!(?t_init, ?t_coarse, ?t_solve, total = ?t0.elapsed(), "fit_vertices timing");
     Ok(res)
+}
+
+/// Relative-decrease tolerance and iteration cap of the coarse pass (the fine pass
+/// uses the caller's). Three iterations bring the fit close enough for the fine pass
+/// to converge in one or two (noise-free); measured in docs/fitting.md.
+const COARSE_TOLERANCE: f64 = 1e-4;
+const COARSE_ITERATIONS: usize = 3;
+
+/// A step that moves no vertex by more than this (metres) at a nearly stationary cost
+/// ends the solve: robust (IRLS) fits converge linearly, so the relative cost test
+/// alone runs several more iterations that change nothing that matters.
+const STEP_TOLERANCE_M: f64 = 2e-4;
+
+/// The cached vertex set when `verts` and `k` match it, else a new one kept in `slot`.
+fn cached_or_new<'s>(
+    fm: &FitModel,
+    cached: &'s VertexSet,
+    verts: Vec<u32>,
+    k: usize,
+    slot: &'s mut Option<VertexSet>,
+) -> &'s VertexSet {
+    if k == cached.k && verts == cached.verts {
+        cached
+    } else {
+        slot.insert(VertexSet::new(fm, verts, k))
+    }
+}
+
+/// One point-to-point correspondence per vertex of `set`.
+fn correspondences(set: &VertexSet, targets: &[[f32; 3]], w: &[f64]) -> Vec<Corr> {
+    set.verts
+        .iter()
+        .enumerate()
+        .map(|(i, &v)| Corr {
+            slot: i as u32,
+            target: targets[v as usize],
+            weight: w[v as usize] as f32,
+            normal: [0.0; 3],
+        })
+        .collect()
 }

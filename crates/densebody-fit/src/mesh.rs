@@ -385,6 +385,8 @@ pub fn fit_mesh(
     );
     let mut so = opts.fit.solve_options(nj, s)?;
     so.iterations = opts.iterations_per_round;
+    // Few iterations a round, and the correspondences move between rounds: no early stop.
+    so.step_tolerance = 0.0;
     let base_prior = so.pose_prior;
     let start = |yaw: f64| {
         let ry = *Rotation3::from_axis_angle(&Vector3::y_axis(), yaw).matrix();
@@ -409,6 +411,7 @@ pub fn fit_mesh(
     let mut total = SolveStats {
         iterations: 0,
         converged: false,
+        robust_scale: f64::INFINITY,
     };
     let mut hyps: Vec<(f64, State)> = Vec::new();
     for &q in turns {

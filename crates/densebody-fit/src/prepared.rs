@@ -8,6 +8,10 @@ use densebody_body::BodyModel;
 /// The default number of vertices the iterations use (`FitOptions::subsample`).
 pub const DEFAULT_SUBSAMPLE: usize = 1200;
 
+/// Vertices of the coarse first pass (`FitOptions::coarse_subsample`): far from the
+/// solution the iterations need only a rough fit, which a third of the rows gives.
+pub const DEFAULT_COARSE_SUBSAMPLE: usize = 400;
+
 /// A body model prepared for fitting. Build once per model ([`FitModel::new`]) and
 /// reuse it across fits (preparation is O(V), the same order as one fit).
 #[derive(Debug, Clone)]
@@ -28,6 +32,9 @@ pub struct FitModel<'a> {
     /// The vertex data of `default_subsample` with all shape directions, cached: the
     /// gather from the V-strided shape basis costs a few percent of a fit.
     pub(crate) default_set: VertexSet,
+    /// `subsample(all usable, DEFAULT_COARSE_SUBSAMPLE)` and its vertex data, cached.
+    pub(crate) coarse_subsample: Vec<u32>,
+    pub(crate) coarse_set: VertexSet,
     /// Pose-corrective features (9 (J-1)) or 0 without correctives.
     pub(crate) num_pose_features: usize,
 }
@@ -162,9 +169,13 @@ impl<'a> FitModel<'a> {
             num_pose_features,
             default_subsample: Vec::new(),
             default_set: VertexSet::empty(),
+            coarse_subsample: Vec::new(),
+            coarse_set: VertexSet::empty(),
         };
         fm.default_subsample = fm.subsample_uncached(&vec![true; nv], DEFAULT_SUBSAMPLE);
         fm.default_set = VertexSet::new(&fm, fm.default_subsample.clone(), model.num_shapes);
+        fm.coarse_subsample = fm.subsample_uncached(&vec![true; nv], DEFAULT_COARSE_SUBSAMPLE);
+        fm.coarse_set = VertexSet::new(&fm, fm.coarse_subsample.clone(), model.num_shapes);
         Ok(fm)
     }
 
@@ -186,8 +197,13 @@ impl<'a> FitModel<'a> {
     /// one vertex per occupied voxel of a grid sized for the target, plus enough
     /// vertices of every joint that dominates any, so small parts keep a say.
     pub(crate) fn subsample(&self, usable: &[bool], target: usize) -> Vec<u32> {
-        if target == DEFAULT_SUBSAMPLE && usable.iter().all(|&u| u) {
-            return self.default_subsample.clone();
+        if usable.iter().all(|&u| u) {
+            if target == DEFAULT_SUBSAMPLE {
+                return self.default_subsample.clone();
+            }
+            if target == DEFAULT_COARSE_SUBSAMPLE {
+                return self.coarse_subsample.clone();
+            }
         }
         self.subsample_uncached(usable, target)
     }

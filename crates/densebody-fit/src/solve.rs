@@ -43,6 +43,11 @@ pub(crate) struct SolveOptions {
     /// Smallest robust scale, metres.
     pub c_min: f64,
     pub tolerance: f64,
+    /// Converged when no vertex moved by more than this in a step (metres).
+    pub step_tolerance: f64,
+    /// Robust scale to start from (input units), e.g. an earlier pass's final one;
+    /// None: from the first residuals.
+    pub start_scale: Option<f64>,
 }
 
 /// What one solve did.
@@ -50,19 +55,29 @@ pub(crate) struct SolveOptions {
 pub(crate) struct SolveStats {
     pub iterations: usize,
     pub converged: bool,
+    /// The robust scale in force at the end (input units).
+    pub robust_scale: f64,
 }
 
-fn residual_norms(fm: &FitModel, set: &VertexSet, fr: &Frame, corr: &[Corr]) -> Vec<f32> {
+/// Input-frame position of every correspondence's vertex, and its residual norm.
+fn residual_norms(
+    fm: &FitModel,
+    set: &VertexSet,
+    fr: &Frame,
+    corr: &[Corr],
+) -> (Vec<Vector3<f32>>, Vec<f32>) {
     corr.par_iter()
         .map(|c| {
-            let d = pose_input(fm, set, fr, c.slot as usize) - Vector3::from(c.target);
-            if c.is_plane() {
+            let p = pose_input(fm, set, fr, c.slot as usize);
+            let d = p - Vector3::from(c.target);
+            let n = if c.is_plane() {
                 d.dot(&Vector3::from(c.normal)).abs()
             } else {
                 d.norm()
-            }
+            };
+            (p, n)
         })
-        .collect()
+        .unzip()
 }
 
 /// Quantile `q` of the residual norms (zero weights ignored).
@@ -216,10 +231,11 @@ pub(crate) fn solve(
     let mut stats = SolveStats {
         iterations: 0,
         converged: false,
+        robust_scale: f64::INFINITY,
     };
     let mut fr = Frame::new(fm, st);
-    let mut norms = residual_norms(fm, set, &fr, corr);
-    let mut c = f64::INFINITY;
+    let (mut pos, mut norms) = residual_norms(fm, set, &fr, corr);
+    let mut c = o.start_scale.unwrap_or(f64::INFINITY);
     for it in 0..o.iterations {
         stats.iterations = it + 1;
         // Robust scale: from the median, but never below the 80 % quantile's scale (a
@@ -232,6 +248,7 @@ pub(crate) fn solve(
         if c_new < 0.8 * c {
             c = c_new;
         }
+        stats.robust_scale = c;
         let robust = o.robust;
         let c2 = c * c;
         let scale = 1.0 / (o.s_ref * o.s_ref * wsum);
@@ -278,15 +295,27 @@ pub(crate) fn solve(
             }
             let cand = apply(st, &d, nj);
             let fr2 = Frame::new(fm, &cand);
-            let norms2 = residual_norms(fm, set, &fr2, corr);
+            let (pos2, norms2) = residual_norms(fm, set, &fr2, corr);
             evals += 1;
             let cost1 =
                 data_cost(&norms2, corr, robust, o.s_ref, c2, wsum) + prior(fm, &cand, o, None);
             if cost1.is_finite() && cost1 <= cost0 {
                 let rel = (cost0 - cost1) / cost0.max(1e-300);
+                let moved = pos
+                    .iter()
+                    .zip(&pos2)
+                    .map(|(a, b)| (a - b).norm_squared())
+                    .fold(0.0f32, f32::max)
+                    .sqrt() as f64;
                 *st = cand;
                 fr = fr2;
                 norms = norms2;
+                pos = pos2;
+                // Nearly stationary cost and no vertex moving: converged (IRLS ends
+                // linearly, and the relative test alone waits for ~1e-6).
+                if rel < 1e-3 && moved < o.step_tolerance * o.s_ref {
+                    stats.converged = true;
+                }
                 lambda = (lambda / 4.0).max(1e-9);
                 accepted = true;
                 // Relative or absolute (~0.05 mm rms-equivalent) stalls end it.
