@@ -14,6 +14,9 @@ use image::{DynamicImage, ImageDecoder, ImageFormat, ImageReader, Limits, Rgb, R
 pub struct PhotoLimits {
     /// Largest accepted file, bytes.
     pub max_file_bytes: u64,
+    /// Smallest accepted width or height, pixels (below it no person can be seen;
+    /// the network would only enlarge noise).
+    pub min_side: u32,
     /// Largest accepted width or height, pixels.
     pub max_side: u32,
     /// Largest accepted width * height, pixels.
@@ -26,6 +29,7 @@ impl Default for PhotoLimits {
     fn default() -> Self {
         PhotoLimits {
             max_file_bytes: 64 * 1024 * 1024,
+            min_side: 16,
             max_side: 12_000,
             max_pixels: 64_000_000,
             max_alloc: 1024 * 1024 * 1024,
@@ -63,6 +67,13 @@ pub enum PhotoError {
     },
     #[error("photo {path} has zero width or height")]
     ZeroSize { path: PathBuf },
+    #[error("photo {path} is {width}x{height} pixels, too small to show a person (at least {min_side} pixels per side)")]
+    TooSmall {
+        path: PathBuf,
+        width: u32,
+        height: u32,
+        min_side: u32,
+    },
     #[error("photo {path} is corrupt or truncated: {source}")]
     Decode {
         path: PathBuf,
@@ -188,6 +199,14 @@ fn check_dimensions(
     if width == 0 || height == 0 {
         return Err(PhotoError::ZeroSize {
             path: path.to_path_buf(),
+        });
+    }
+    if width < limits.min_side || height < limits.min_side {
+        return Err(PhotoError::TooSmall {
+            path: path.to_path_buf(),
+            width,
+            height,
+            min_side: limits.min_side,
         });
     }
     if width > limits.max_side

@@ -81,7 +81,12 @@ pub(crate) fn jpeg_with_header_size(mut jpg: Vec<u8>, w: u16, h: u16) -> Vec<u8>
 }
 
 fn decode(bytes: &[u8]) -> Result<(RgbImage, bool), PhotoError> {
-    decode_photo_bytes(bytes, Path::new("in/photo.jpg"), &PhotoLimits::default())
+    // Tiny test images: the conversions, not the size policy, are under test here.
+    let limits = PhotoLimits {
+        min_side: 1,
+        ..Default::default()
+    };
+    decode_photo_bytes(bytes, Path::new("in/photo.jpg"), &limits)
 }
 
 #[test]
@@ -326,4 +331,39 @@ proptest! {
         let out = crop_resize(&img, &CropBox::square(x, y, side), res);
         prop_assert_eq!(out.dimensions(), (res, res));
     }
+}
+
+#[test]
+fn photos_too_small_for_a_person_are_refused() {
+    let thin = DynamicImage::ImageRgb8(RgbImage::from_pixel(8, 300, Rgb([9, 9, 9])));
+    let e = decode_photo_bytes(
+        &png_bytes(&thin),
+        Path::new("in/thin.png"),
+        &PhotoLimits::default(),
+    )
+    .unwrap_err();
+    assert!(
+        matches!(
+            e,
+            PhotoError::TooSmall {
+                width: 8,
+                height: 300,
+                min_side: 16,
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    let msg = e.to_string();
+    assert!(
+        msg.contains("in/thin.png") && msg.contains("8x300"),
+        "{msg}"
+    );
+    let ok = DynamicImage::ImageRgb8(RgbImage::from_pixel(16, 16, Rgb([9, 9, 9])));
+    assert!(decode_photo_bytes(
+        &png_bytes(&ok),
+        Path::new("ok.png"),
+        &PhotoLimits::default()
+    )
+    .is_ok());
 }
