@@ -66,7 +66,8 @@ pub enum Robust {
 #[derive(Debug, Clone)]
 pub struct FitOptions {
     pub robust: Robust,
-    /// Maximum Levenberg-Marquardt iterations.
+    /// Maximum Levenberg-Marquardt iterations of the fine pass (the coarse pass adds
+    /// at most 3, and no more than this).
     pub iterations: usize,
     /// Vertices used by the iterations (0 = all); the final residual uses all.
     pub subsample: usize,
@@ -285,7 +286,7 @@ pub fn fit_vertices_prepared(
         let ccorr = correspondences(cset, targets, &w);
         let mut cso = so.clone();
         cso.tolerance = cso.tolerance.max(COARSE_TOLERANCE);
-        cso.iterations = COARSE_ITERATIONS;
+        cso.iterations = COARSE_ITERATIONS.min(so.iterations);
         coarse_stats = Some(solve::solve(fm, cset, &ccorr, &mut st, &cso));
     }
     let t_coarse = t0.elapsed();
