@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use anyhow::Context;
 use densebody_cli::bad_input;
 use densebody_cli::eval_metrics::{
-    ground_truth, map_vertices, mean_distance, metrics, translate, JointRegressor, MeanMetrics,
-    Metrics,
+    axis_errors_mm, facing_error_deg, ground_truth, map_vertices, mean_distance, metrics,
+    translate, JointRegressor, MeanMetrics, Metrics,
 };
 use densebody_fit::{fit_vertices_prepared, FitModel, FitOptions};
 use densebody_net::{DenseBodyNet, Tensor};
@@ -65,7 +65,32 @@ struct Report {
     /// Network metrics per pose source ("procedural", "clip:NAME"): motion clips
     /// of the test split are held out, so this shows how far poses generalise.
     by_pose_source: std::collections::BTreeMap<String, (usize, Metrics)>,
+    /// Body orientation of the network's joints against the truth (a diagnostic).
+    facing: Facing,
+    /// The network's pelvis-relative joint error per camera axis (x right, y down,
+    /// z depth), mean absolute, mm: image-plane versus depth error.
+    joint_axis_error_mm: [f64; 3],
     seconds: f64,
+}
+
+/// How often the network confuses front and back (`facing_error_deg` over 90).
+#[derive(Debug, serde::Serialize)]
+struct Facing {
+    median_error_deg: f64,
+    flipped_fraction: f64,
+    n: usize,
+}
+
+impl Facing {
+    fn of(mut errors: Vec<f64>) -> Facing {
+        errors.sort_by(|a, b| a.total_cmp(b));
+        let n = errors.len();
+        Facing {
+            median_error_deg: errors.get(n / 2).copied().unwrap_or(f64::NAN),
+            flipped_fraction: errors.iter().filter(|&&e| e > 90.0).count() as f64 / n.max(1) as f64,
+            n,
+        }
+    }
 }
 
 fn net_image(s: &Sample, r: usize) -> anyhow::Result<Vec<f32>> {
@@ -164,6 +189,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         MeanMetrics::default(),
     );
     let mut queue: std::collections::VecDeque<(Sample, Vec<f32>)> = Default::default();
+    let mut facing = Vec::new();
+    let mut axis_sum = [0.0f64; 3];
     for i in 0..n {
         if queue.is_empty() {
             // Batch-statistics mode needs a training-sized batch (16) to mean anything.
@@ -205,6 +232,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         let m = metrics(&pred_v, &pred_j, &gt_v, &gt_j);
         direct.add(m);
+        facing.extend(facing_error_deg(&pred_j, &gt_j));
+        let ax = axis_errors_mm(&pred_j, &gt_j);
+        for q in 0..3 {
+            axis_sum[q] += ax[q];
+        }
         let source = s
             .meta
             .pose_source
@@ -251,6 +283,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|(k, m)| (k.clone(), (m.n, m.mean())))
             .collect(),
         floor: floor.mean(),
+        facing: Facing::of(facing),
+        joint_axis_error_mm: axis_sum.map(|v| v / direct.n.max(1) as f64),
         seconds: t0.elapsed().as_secs_f64(),
     };
     if args.json {
@@ -276,6 +310,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         let f = report.floor;
         println!("{:<10} {:>17.1} {:>10.1} {:>12.1}   (ground-truth map / joint regressor on true vertices)", "floor", f.surface_error_mm, f.mpjpe_mm, f.pa_mpjpe_mm);
+        println!(
+            "facing: median error {:.0} deg, front/back confused in {:.0} % of {} samples",
+            report.facing.median_error_deg,
+            100.0 * report.facing.flipped_fraction,
+            report.facing.n
+        );
+        let [ex, ey, ez] = report.joint_axis_error_mm;
+        println!("joint error per axis (pelvis-relative, mean abs): x {ex:.1}, y {ey:.1}, z (depth) {ez:.1} mm");
         for (k, (n, m)) in &report.by_pose_source {
             println!(
                 "  network, {k} ({n}): {:.1} / {:.1} / {:.1}",

@@ -263,6 +263,48 @@ pub struct Metrics {
     pub pa_mpjpe_mm: f64,
 }
 
+/// SMPL-24 indices of the left/right hips and shoulders.
+const HIPS: (usize, usize) = (1, 2);
+const SHOULDERS: (usize, usize) = (16, 17);
+
+/// Angle (degrees) between the predicted and true body "left" directions: the sum of
+/// the right-to-left hip and shoulder vectors of the SMPL-24 joints. Over 90 degrees
+/// the prediction faces the other way (front and back confused). None when either
+/// direction is degenerate or fewer than 18 joints are given.
+pub fn facing_error_deg(pred_j: &[[f32; 3]], gt_j: &[[f32; 3]]) -> Option<f64> {
+    let left = |j: &[[f32; 3]]| -> Option<[f64; 3]> {
+        if j.len() <= SHOULDERS.1 {
+            return None;
+        }
+        let d = [0, 1, 2].map(|q| {
+            f64::from(j[HIPS.0][q] - j[HIPS.1][q])
+                + f64::from(j[SHOULDERS.0][q] - j[SHOULDERS.1][q])
+        });
+        let n = d.iter().map(|x| x * x).sum::<f64>().sqrt();
+        (n > 1e-9 && n.is_finite()).then(|| d.map(|x| x / n))
+    };
+    let (a, b) = (left(pred_j)?, left(gt_j)?);
+    let cos = (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]).clamp(-1.0, 1.0);
+    Some(cos.acos().to_degrees())
+}
+
+/// Mean absolute pelvis-relative joint error per axis, mm (joint 0 is the pelvis).
+pub fn axis_errors_mm(pred_j: &[[f32; 3]], gt_j: &[[f32; 3]]) -> [f64; 3] {
+    let (Some(p0), Some(g0)) = (pred_j.first(), gt_j.first()) else {
+        return [0.0; 3];
+    };
+    let n = pred_j.len().min(gt_j.len()) as f64;
+    [0, 1, 2].map(|q| {
+        pred_j
+            .iter()
+            .zip(gt_j)
+            .map(|(p, g)| f64::from((p[q] - p0[q]) - (g[q] - g0[q])).abs())
+            .sum::<f64>()
+            * 1000.0
+            / n
+    })
+}
+
 /// Metrics of predicted vertices and joints against the ground truth (all camera
 /// frame, metres; joint 0 is the pelvis).
 pub fn metrics(

@@ -107,3 +107,44 @@ fn regressor_rows_sum_to_one_and_recover_joints() {
     let got2 = translate(&reg.apply(&moved), [1.0, 2.0, 3.0], [0.0; 3]);
     assert!(mean_distance(&got, &got2) < 1e-4);
 }
+
+#[test]
+fn facing_error_detects_front_back_confusion() {
+    // A standing body facing the camera (-z), left at +x: hips and shoulders.
+    let mut j = vec![[0.0f32, 0.0, 0.0]; 24];
+    j[1] = [0.1, 0.0, 0.0];
+    j[2] = [-0.1, 0.0, 0.0];
+    j[16] = [0.18, -0.5, 0.0];
+    j[17] = [-0.18, -0.5, 0.0];
+    assert!(facing_error_deg(&j, &j).unwrap() < 1e-6);
+    // Half a turn about the vertical (y): left becomes -x, the body faces away.
+    let turned: Vec<[f32; 3]> = j.iter().map(|p| [-p[0], p[1], -p[2]]).collect();
+    assert!((facing_error_deg(&turned, &j).unwrap() - 180.0).abs() < 1e-6);
+    // A quarter turn: 90 degrees.
+    let quarter: Vec<[f32; 3]> = j.iter().map(|p| [p[2], p[1], -p[0]]).collect();
+    assert!((facing_error_deg(&quarter, &j).unwrap() - 90.0).abs() < 1e-4);
+    // Degenerate (all joints at one point) or too few joints: no answer.
+    assert!(facing_error_deg(&vec![[0.0; 3]; 24], &j).is_none());
+    assert!(facing_error_deg(&j[..10], &j).is_none());
+}
+
+#[test]
+fn axis_errors_are_pelvis_relative_per_axis() {
+    let gt = [[1.0f32, 1.0, 1.0], [1.1, 1.0, 1.0], [1.0, 1.5, 1.0]];
+    // Shifted as a whole: no pelvis-relative error.
+    let shifted: Vec<[f32; 3]> = gt
+        .iter()
+        .map(|p| [p[0] + 3.0, p[1] - 2.0, p[2] + 1.0])
+        .collect();
+    assert!(axis_errors_mm(&shifted, &gt).iter().all(|e| e.abs() < 1e-3));
+    // Joint 2 is 30 mm too deep, joint 1 10 mm too far right: means over 3 joints.
+    let mut p = gt;
+    p[2][2] += 0.03;
+    p[1][0] += 0.01;
+    let e = axis_errors_mm(&p, &gt);
+    assert!(
+        (e[0] - 10.0 / 3.0).abs() < 1e-3 && e[1].abs() < 1e-3 && (e[2] - 10.0).abs() < 1e-3,
+        "{e:?}"
+    );
+    assert_eq!(axis_errors_mm(&[], &[]), [0.0; 3]);
+}
