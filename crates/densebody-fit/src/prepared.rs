@@ -27,13 +27,11 @@ pub struct FitModel<'a> {
     pub(crate) infl: Vec<(u16, f32)>,
     /// Per vertex, the joint with the largest weight and that weight.
     pub(crate) dominant: Vec<(u16, f32)>,
-    /// `subsample(all usable, DEFAULT_SUBSAMPLE)`, cached: the common case.
-    pub(crate) default_subsample: Vec<u32>,
-    /// The vertex data of `default_subsample` with all shape directions, cached: the
-    /// gather from the V-strided shape basis costs a few percent of a fit.
+    /// `subsample(all usable, DEFAULT_SUBSAMPLE)` (its `verts`) with all shape
+    /// directions, cached: the common case, and the gather from the V-strided shape
+    /// basis costs a few percent of a fit.
     pub(crate) default_set: VertexSet,
-    /// `subsample(all usable, DEFAULT_COARSE_SUBSAMPLE)` and its vertex data, cached.
-    pub(crate) coarse_subsample: Vec<u32>,
+    /// The same for `DEFAULT_COARSE_SUBSAMPLE`.
     pub(crate) coarse_set: VertexSet,
     /// Pose-corrective features (9 (J-1)) or 0 without correctives.
     pub(crate) num_pose_features: usize,
@@ -167,15 +165,14 @@ impl<'a> FitModel<'a> {
             infl,
             dominant,
             num_pose_features,
-            default_subsample: Vec::new(),
             default_set: VertexSet::empty(),
-            coarse_subsample: Vec::new(),
             coarse_set: VertexSet::empty(),
         };
-        fm.default_subsample = fm.subsample_uncached(&vec![true; nv], DEFAULT_SUBSAMPLE);
-        fm.default_set = VertexSet::new(&fm, fm.default_subsample.clone(), model.num_shapes);
-        fm.coarse_subsample = fm.subsample_uncached(&vec![true; nv], DEFAULT_COARSE_SUBSAMPLE);
-        fm.coarse_set = VertexSet::new(&fm, fm.coarse_subsample.clone(), model.num_shapes);
+        let all = vec![true; nv];
+        let fine = fm.subsample_uncached(&all, DEFAULT_SUBSAMPLE);
+        fm.default_set = VertexSet::new(&fm, fine, model.num_shapes);
+        let coarse = fm.subsample_uncached(&all, DEFAULT_COARSE_SUBSAMPLE);
+        fm.coarse_set = VertexSet::new(&fm, coarse, model.num_shapes);
         Ok(fm)
     }
 
@@ -199,10 +196,10 @@ impl<'a> FitModel<'a> {
     pub(crate) fn subsample(&self, usable: &[bool], target: usize) -> Vec<u32> {
         if usable.iter().all(|&u| u) {
             if target == DEFAULT_SUBSAMPLE {
-                return self.default_subsample.clone();
+                return self.default_set.verts.clone();
             }
             if target == DEFAULT_COARSE_SUBSAMPLE {
-                return self.coarse_subsample.clone();
+                return self.coarse_set.verts.clone();
             }
         }
         self.subsample_uncached(usable, target)
