@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use densebody_body::smpl::{load_smpl, SmplOptions};
 use densebody_body::{asset, poses, BodyModel, Pose};
-use densebody_cli::{bad_input, exit, CliError};
+use densebody_cli::{bad_input, usage};
 use serde_json::json;
 
 const EXAMPLE: &str = "Examples:
@@ -95,14 +95,6 @@ struct ExportArgs {
     json: bool,
 }
 
-fn usage(message: String) -> anyhow::Error {
-    CliError {
-        code: exit::USAGE,
-        message,
-    }
-    .into()
-}
-
 /// The model plus, for assets, the raw bytes (for the free-form metadata).
 fn load(b: &BodyArgs) -> anyhow::Result<(BodyModel, Option<Vec<u8>>)> {
     let Some(path) = &b.body else {
@@ -115,7 +107,7 @@ fn load(b: &BodyArgs) -> anyhow::Result<(BodyModel, Option<Vec<u8>>)> {
         .is_some_and(|e| e.eq_ignore_ascii_case("safetensors"));
     if b.uv_obj.is_some() && is_asset {
         return Err(usage(
-            "--uv-obj applies to SMPL-family .npz/.pkl files only".into(),
+            "--uv-obj applies to SMPL-family .npz/.pkl files only",
         ));
     }
     let res = match &b.uv_obj {
@@ -345,7 +337,7 @@ fn export(a: ExportArgs) -> anyhow::Result<()> {
         )));
     }
     if a.beta.iter().any(|b| !b.is_finite()) {
-        return Err(usage("--beta values must be finite numbers".into()));
+        return Err(usage("--beta values must be finite numbers"));
     }
     let pose = match a.pose {
         PoseKind::Rest => Pose::rest(m.rigs[rig].joint_names.len()),

@@ -7,7 +7,7 @@ use densebody_cli::photo::load_photo;
 use densebody_cli::pipeline::{
     output_format, OutputFile, Pipeline, PipelineOptions, ReconstructOptions,
 };
-use densebody_cli::{bad_input, exit, CliError};
+use densebody_cli::{bad_input, usage};
 
 const EXAMPLE: &str = "Examples:
   densebody reconstruct photo.jpg -o avatar.glb
@@ -41,14 +41,6 @@ pub struct Args {
     pub pipeline: PipelineOptions,
     #[command(flatten)]
     pub reconstruct: ReconstructOptions,
-}
-
-fn usage(message: String) -> anyhow::Error {
-    CliError {
-        code: exit::USAGE,
-        message,
-    }
-    .into()
 }
 
 /// Parses `X,Y,W,H` (photo pixels, W and H > 0).

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use densebody_body::BodyModel;
-use densebody_cli::{bad_input, exit, CliError};
+use densebody_cli::{bad_input, usage};
 use densebody_synth::shard::{DatasetIndex, ShardWriter};
 use densebody_synth::{
     clips, preview, sample_crop_frame, PoseSources, SampleStream, Split, SynthConfig, Synthesizer,
@@ -71,14 +71,6 @@ pub struct Args {
     pub json: bool,
 }
 
-fn usage(message: String) -> anyhow::Error {
-    CliError {
-        code: exit::USAGE,
-        message,
-    }
-    .into()
-}
-
 /// Number of samples shown in the contact sheet.
 const PREVIEW_SAMPLES: usize = 16;
 
@@ -122,14 +114,14 @@ fn progress(n: u64) -> ProgressBar {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let split: Split = args.split.parse().map_err(|e| usage(format!("{e}")))?;
     if args.count == 0 {
-        return Err(usage("--count must be at least 1".into()));
+        return Err(usage("--count must be at least 1"));
     }
     let config = SynthConfig {
         resolution: args.resolution,
         map_resolution: args.map_resolution.unwrap_or(args.resolution),
         ..SynthConfig::default()
     };
-    config.validate().map_err(|e| usage(e.to_string()))?;
+    config.validate().map_err(usage)?;
     let model = match &args.body {
         Some(p) => BodyModel::load(p).map_err(bad_input)?,
         None => {
@@ -176,7 +168,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let dir = args
         .output
         .clone()
-        .ok_or_else(|| usage("-o DIR is required".into()))?;
+        .ok_or_else(|| usage("-o DIR is required"))?;
     if dir.join("index.json").exists() && !args.overwrite {
         return Err(usage(format!(
             "{} already holds a dataset (index.json): pass --overwrite to replace it",

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use densebody_cli::train::{checkpoint_path, train, DataSource, TrainOptions};
-use densebody_cli::{exit, CliError};
+use densebody_cli::usage;
 use densebody_net::schedule::LrSchedule;
 use densebody_uvmap::MaskOptions;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -101,14 +101,6 @@ pub struct Args {
     /// Print a JSON summary on stdout.
     #[arg(long)]
     pub json: bool,
-}
-
-fn usage(message: String) -> anyhow::Error {
-    CliError {
-        code: exit::USAGE,
-        message,
-    }
-    .into()
 }
 
 fn export(ckpt: &std::path::Path, args: &Args) -> anyhow::Result<()> {

@@ -2,6 +2,7 @@
 
 use anyhow::Context;
 use densebody_body::BodyModel;
+use densebody_cli::usage;
 use densebody_uvmap::experiment::{measure, sample_bodies, ErrorRow};
 use densebody_uvmap::{layout_for, Layout, DEFAULT_LAYOUT};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -80,14 +81,6 @@ fn load_model(path: &Option<PathBuf>) -> anyhow::Result<BodyModel> {
 }
 
 /// A bad-argument error (exit code 2, like clap's own).
-fn usage(message: impl std::fmt::Display) -> anyhow::Error {
-    densebody_cli::CliError {
-        code: densebody_cli::exit::USAGE,
-        message: message.to_string(),
-    }
-    .into()
-}
-
 fn row_json(r: &ErrorRow) -> serde_json::Value {
     serde_json::json!({
         "layout": r.layout,

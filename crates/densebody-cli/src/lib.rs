@@ -44,6 +44,16 @@ pub fn bad_input(message: impl Display) -> anyhow::Error {
     .into()
 }
 
+/// A command-line usage error (exit code 2) that clap cannot catch, e.g. conflicting
+/// values.
+pub fn usage(message: impl Display) -> anyhow::Error {
+    CliError {
+        code: exit::USAGE,
+        message: message.to_string(),
+    }
+    .into()
+}
+
 /// The exit code for an error: the first `CliError` in its chain, else 1.
 pub fn exit_code_of(e: &anyhow::Error) -> i32 {
     e.chain()
