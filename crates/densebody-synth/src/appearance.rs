@@ -9,6 +9,7 @@
 use crate::error::SynthError;
 use crate::material::{Material, Pattern};
 use crate::roles::{classify_in, Role, Side};
+use crate::vec3::{dot, sub};
 use densebody_body::BodyModel;
 use rand::Rng;
 
@@ -42,14 +43,6 @@ pub struct RegionTable {
     pub t: Vec<f32>,
     /// Head-relative coordinates (unit-ish sphere around the head centre).
     pub head_q: Vec<[f32; 3]>,
-}
-
-fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
 fn seg_t(p: [f32; 3], a: [f32; 3], b: [f32; 3]) -> f32 {

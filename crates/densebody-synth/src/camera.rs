@@ -4,6 +4,7 @@
 //! continuous with pixel (i, j) covering [i, i+1) x [j, j+1); its centre is (i+0.5, j+0.5).
 
 use crate::config::Split;
+use crate::vec3::{cross, normalize};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -79,19 +80,6 @@ impl Camera {
         }
         c
     }
-}
-
-fn normalize(v: [f32; 3]) -> [f32; 3] {
-    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-12);
-    [v[0] / l, v[1] / l, v[2] / l]
-}
-
-fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
 }
 
 /// Samples a camera looking at the posed body and a square crop that centres it.

@@ -27,6 +27,7 @@ pub mod shade;
 pub mod shard;
 pub mod stream;
 pub mod testmodel;
+mod vec3;
 
 pub use bench::{bench_synth, BenchReport};
 pub use camera::{Camera, Crop};

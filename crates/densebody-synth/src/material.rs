@@ -1,10 +1,7 @@
 //! Surface materials: colours, procedural patterns on rest-pose coordinates, and
 //! the specular response used by the shading pass.
 
-#[inline]
-fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
+use crate::vec3::dot;
 
 /// Surface pattern of a material.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -5,6 +5,7 @@
 use crate::appearance::Outfit;
 use crate::background::Canvas;
 use crate::raster::{perspective_barycentrics, ScreenVertex, VisBuffer, NO_FACE};
+use crate::vec3::normalize;
 use rand::Rng;
 
 /// Lighting of one sample, camera frame (x right, y down, z forward).
@@ -15,11 +16,6 @@ pub struct Lights {
     pub colours: Vec<[f32; 3]>,
     pub sky: [f32; 3],
     pub ground: [f32; 3],
-}
-
-fn normalize(v: [f32; 3]) -> [f32; 3] {
-    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-12);
-    [v[0] / l, v[1] / l, v[2] / l]
 }
 
 impl Lights {

@@ -2,6 +2,7 @@
 //! names, UVs, parts and a linear shape basis. Tests and benchmarks use it where the
 //! real asset is not needed; it is a stand-in, never a training body.
 
+use crate::vec3::{cross, normalize};
 use densebody_body::{BodyModel, JointSet, Rig, SkinWeights, UvLayout};
 
 struct Bone {
@@ -166,19 +167,6 @@ fn skeleton() -> Vec<Bone> {
         }
     }
     bones
-}
-
-fn normalize(v: [f32; 3]) -> [f32; 3] {
-    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-12);
-    [v[0] / l, v[1] / l, v[2] / l]
-}
-
-fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
 }
 
 /// Linear shape directions as 3x3 maps applied to every point (so joints follow).
