@@ -9,6 +9,8 @@ use densebody_cli::eval_metrics::{
     axis_errors_mm, facing_error_deg, ground_truth, map_vertices, mean_distance, metrics,
     translate, JointRegressor, MeanMetrics, Metrics,
 };
+use densebody_cli::pipeline::net_input;
+use densebody_cli::tta::{self, average_views, view_image, View};
 use densebody_fit::{fit_vertices_prepared, FitModel, FitOptions};
 use densebody_net::{DenseBodyNet, Tensor};
 use densebody_synth::{Sample, ShardReader};
@@ -41,6 +43,10 @@ pub struct Args {
     /// mode, batch of one) instead of the running statistics.
     #[arg(long, hide = true)]
     pub bn_batch_stats: bool,
+    /// One network pass per image: no test-time flip averaging (which `reconstruct`
+    /// also does unless told --no-flip-test).
+    #[arg(long)]
+    pub no_flip_test: bool,
     /// Print the results as JSON on stdout.
     #[arg(long)]
     pub json: bool,
@@ -55,6 +61,8 @@ struct Report {
     data: String,
     resolution: usize,
     uv_layout: String,
+    /// Network passes averaged per image (1: none; 2: with the mirror image).
+    test_time_views: usize,
     surface_error_mm: f64,
     mpjpe_mm: f64,
     pa_mpjpe_mm: f64,
@@ -93,7 +101,7 @@ impl Facing {
     }
 }
 
-fn net_image(s: &Sample, r: usize) -> anyhow::Result<Vec<f32>> {
+fn net_image(s: &Sample, r: usize, view: View) -> anyhow::Result<Vec<f32>> {
     let img = image::RgbImage::from_raw(s.resolution as u32, s.resolution as u32, s.image.clone())
         .context("sample image has the wrong size")?;
     // The crop frame is normalised to the crop, so a resized image keeps its map.
@@ -107,7 +115,7 @@ fn net_image(s: &Sample, r: usize) -> anyhow::Result<Vec<f32>> {
             image::imageops::FilterType::Triangle,
         )
     };
-    Ok(img.as_raw().iter().map(|&v| f32::from(v) / 255.0).collect())
+    Ok(net_input(&view_image(&img, view)))
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -166,6 +174,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.data.display()
         )));
     }
+    let views = tta::views(!args.no_flip_test, &mapper);
     let regressor = JointRegressor::fit(&model, 200, 128, 1)?;
     let fm = if args.no_fit {
         None
@@ -203,19 +212,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .map(|j| reader.get(j))
                 .collect::<Result<Vec<_>, _>>()
                 .map_err(bad_input)?;
-            let mut data = Vec::with_capacity(k as usize * r * r * 3);
-            for s in &samples {
-                data.extend(net_image(s, r)?);
-            }
-            let x = Tensor::from_vec(k as usize, r, r, 3, data)?;
-            let y = if args.bn_batch_stats {
-                net.forward_train(&x)?.clone()
-            } else {
-                net.infer(&x)?
+            let mut run = |view: View| -> anyhow::Result<Tensor> {
+                let mut data = Vec::with_capacity(k as usize * r * r * 3);
+                for s in &samples {
+                    data.extend(net_image(s, r, view)?);
+                }
+                let x = Tensor::from_vec(k as usize, r, r, 3, data)?;
+                Ok(if args.bn_batch_stats {
+                    net.forward_train(&x)?.clone()
+                } else {
+                    net.infer(&x)?
+                })
             };
+            let outputs = views
+                .iter()
+                .map(|&v| run(v))
+                .collect::<anyhow::Result<Vec<_>>>()?;
             let per = r * r * 3;
             for (b, s) in samples.into_iter().enumerate() {
-                queue.push_back((s, y.data[b * per..(b + 1) * per].to_vec()));
+                let maps: Vec<Vec<f32>> = outputs
+                    .iter()
+                    .map(|y| y.data[b * per..(b + 1) * per].to_vec())
+                    .collect();
+                let map = average_views(&mapper, &views, &maps)?;
+                queue.push_back((s, map));
             }
         }
         let Some((s, pred)) = queue.pop_front() else {
@@ -274,6 +294,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         data: args.data.display().to_string(),
         resolution: r,
         uv_layout: mapper.layout_id().to_string(),
+        test_time_views: views.len(),
         surface_error_mm: d.surface_error_mm,
         mpjpe_mm: d.mpjpe_mm,
         pa_mpjpe_mm: d.pa_mpjpe_mm,
@@ -291,8 +312,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!(
-            "{} samples of {} with {} ({}^2, layout {})",
-            report.n, report.data, report.weights, r, report.uv_layout
+            "{} samples of {} with {} ({}^2, layout {}, {} network pass(es) per image)",
+            report.n, report.data, report.weights, r, report.uv_layout, report.test_time_views
         );
         println!(
             "{:<10} {:>17} {:>10} {:>12}",

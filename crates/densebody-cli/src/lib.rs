@@ -13,6 +13,7 @@ pub mod pipeline;
 pub mod pipeline_export;
 pub mod pipeline_texture;
 pub mod train;
+pub mod tta;
 
 /// Process exit codes (documented in docs/cli.md).
 pub mod exit {

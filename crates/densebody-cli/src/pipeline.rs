@@ -34,6 +34,10 @@ pub struct PipelineOptions {
     /// Body model (.safetensors asset, SMPL .npz/.pkl); default: the embedded model.
     #[arg(long, value_name = "MODEL")]
     pub body: Option<PathBuf>,
+    /// One network pass per crop instead of averaging it with the mirrored crop's
+    /// (faster, slightly less accurate; docs/evaluation.md).
+    #[arg(long)]
+    pub no_flip_test: bool,
 }
 
 /// How the avatar is exported.
@@ -102,6 +106,8 @@ pub struct Pipeline {
     fit_model: densebody_fit::FitModel<'static>,
     mapper: densebody_uvmap::UvMapper,
     predictor: Predictor,
+    /// Network inputs averaged per crop (test-time flip averaging).
+    views: Vec<crate::tta::View>,
     resolution: u32,
     weights_path: PathBuf,
     /// Bounds on input photos.
@@ -151,11 +157,19 @@ impl Pipeline {
         })?;
         check_layout(&weights_path, mapper.layout_id())?;
         let resolution = u32::try_from(resolution).context("network resolution out of range")?;
+        let views = crate::tta::views(!opts.no_flip_test, &mapper);
+        if !opts.no_flip_test && views.len() == 1 {
+            tracing::info!(
+                "body model {} has no mirror table: no test-time flip averaging",
+                model.name
+            );
+        }
         Ok(Pipeline {
             model,
             fit_model,
             mapper,
             predictor: Predictor::Net(Box::new(net.to_inference())),
+            views,
             resolution,
             weights_path,
             limits: PhotoLimits::default(),
@@ -200,6 +214,7 @@ impl Pipeline {
             fit_model,
             mapper,
             predictor: Predictor::Template(map),
+            views: vec![crate::tta::View::Crop],
             resolution: resolution as u32,
             weights_path: PathBuf::from("test-template-predictor"),
             limits: PhotoLimits::default(),
@@ -216,21 +231,27 @@ impl Pipeline {
         self.resolution
     }
 
-    /// One network pass: crop pixels in, position map (R x R x 3, HWC) out.
+    /// Crop pixels in, position map (R x R x 3, HWC) out: one network pass per
+    /// test-time view (the crop, and by default its mirror image), averaged.
     pub fn predict(&self, crop: &RgbImage) -> anyhow::Result<Vec<f32>> {
         let net = match &self.predictor {
             Predictor::Net(net) => net,
             Predictor::Template(map) => return Ok(map.clone()),
         };
         let r = self.resolution as usize;
-        let x = densebody_net::Tensor::from_vec(1, r, r, 3, net_input(crop))?;
-        let y = net.run(&x).with_context(|| {
-            format!(
-                "network inference with {} failed",
-                self.weights_path.display()
-            )
-        })?;
-        Ok(y.data)
+        let mut maps = Vec::with_capacity(self.views.len());
+        for &view in &self.views {
+            let input = net_input(&crate::tta::view_image(crop, view));
+            let x = densebody_net::Tensor::from_vec(1, r, r, 3, input)?;
+            let y = net.run(&x).with_context(|| {
+                format!(
+                    "network inference with {} failed",
+                    self.weights_path.display()
+                )
+            })?;
+            maps.push(y.data);
+        }
+        Ok(crate::tta::average_views(&self.mapper, &self.views, &maps)?)
     }
 
     /// The map-frame x, y of the map's body pixels (for framing).

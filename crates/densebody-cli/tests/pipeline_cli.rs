@@ -97,3 +97,28 @@ fn every_format_and_option() {
     assert_eq!(rec["joints_2d"].as_object().unwrap().len(), 24);
     assert_eq!(rec["crop_box"].as_array().unwrap().len(), 4);
 }
+
+/// The shipped weights on the example photo: by default the crop and its mirror
+/// image both go through the network; `--no-flip-test` runs it once. Both give an
+/// avatar, from different maps (so different fit residuals).
+#[test]
+fn shipped_weights_with_and_without_flip_averaging() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let photo = root.join("examples/person.png");
+    let d = tempfile::tempdir().unwrap();
+    let residual = |extra: &[&str]| {
+        let glb = d.path().join("a.glb");
+        let mut args = vec!["reconstruct", s(&photo), "-o", s(&glb), "--json"];
+        args.extend_from_slice(extra);
+        let r = run(&args);
+        assert_eq!(r.code, 0, "{}", r.stderr);
+        assert!(glb.is_file());
+        let v: serde_json::Value = serde_json::from_str(&r.stdout).unwrap();
+        v["fit_residual_mm"].as_f64().unwrap()
+    };
+    let averaged = residual(&[]);
+    let single = residual(&["--no-flip-test"]);
+    eprintln!("fit residual: flip-averaged {averaged:.1} mm, one pass {single:.1} mm");
+    assert!(averaged.is_finite() && single.is_finite());
+    assert!((averaged - single).abs() > 0.1, "{averaged} vs {single}");
+}

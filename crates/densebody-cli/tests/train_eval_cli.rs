@@ -185,10 +185,22 @@ fn eval_reports_metrics_on_a_synthetic_test_split() {
     }
     // PA-MPJPE can only be below the pelvis-aligned MPJPE.
     assert!(v["pa_mpjpe_mm"].as_f64().unwrap() <= v["mpjpe_mm"].as_f64().unwrap() + 1e-9);
-    let r = run(&["eval", "--data", s(&data), "--weights", s(&w), "--no-fit"]);
+    // By default each image is also run mirrored and the maps averaged.
+    assert_eq!(v["test_time_views"], 2);
+    let r = run(&[
+        "eval",
+        "--data",
+        s(&data),
+        "--weights",
+        s(&w),
+        "--no-fit",
+        "--no-flip-test",
+    ]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     assert!(
-        r.stdout.contains("surface_error_mm") && !r.stdout.contains("fitted"),
+        r.stdout.contains("surface_error_mm")
+            && !r.stdout.contains("fitted")
+            && r.stdout.contains("1 network pass(es) per image"),
         "{}",
         r.stdout
     );

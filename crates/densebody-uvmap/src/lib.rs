@@ -158,6 +158,11 @@ impl UvMapper {
         Ok(f.apply(&self.raster, map))
     }
 
+    /// Whether [`Self::flip_map`] is available: the body model has a mirror table.
+    pub fn can_flip(&self) -> bool {
+        self.flip.is_some()
+    }
+
     /// Loss weight and part masks for these tables.
     pub fn loss_masks(&self, model: &BodyModel, opts: MaskOptions) -> Result<LossMasks> {
         LossMasks::new(model, &self.raster, opts)

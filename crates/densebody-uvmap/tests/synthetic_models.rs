@@ -193,6 +193,7 @@ fn flip_needs_a_mirror_table_and_right_sizes() {
         mapper.flip_map(&vec![0.0; mapper.map_len()]),
         Err(UvMapError::NoMirror(_))
     ));
+    assert!(!mapper.can_flip());
     m.mirror = Some(vec![0; 3]);
     assert!(UvMapper::new(&m, &layout, 32).is_err());
     m.uv = None;
