@@ -1,11 +1,13 @@
-//! `densebody uvmap`: UV-map tools (the re-sampling error experiment).
+//! `densebody uvmap`: UV-map tools (the re-sampling error experiment, the training
+//! loss masks for outside trainers).
 
 use anyhow::Context;
 use densebody_body::BodyModel;
 use densebody_cli::usage;
 use densebody_uvmap::experiment::{measure, sample_bodies, ErrorRow};
-use densebody_uvmap::{layout_for, Layout, DEFAULT_LAYOUT};
+use densebody_uvmap::{layout_for, Layout, MaskOptions, UvMapper, DEFAULT_LAYOUT};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use safetensors::tensor::{Dtype, TensorView};
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
@@ -27,6 +29,29 @@ enum Command {
         after_help = "Example:\n  densebody uvmap error --resolutions 64,128,256,512 --samples 20\n  densebody uvmap error --layout all --json > uv_error.json"
     )]
     Error(ErrorArgs),
+    /// Write the training loss masks of the default layout (L1 weight, same-part
+    /// total-variation pairs) as safetensors, for trainers outside this binary
+    /// (tools/train/gpu, docs/training.md).
+    #[command(
+        after_help = "Example:\n  densebody uvmap masks -o masks128.safetensors --resolution 128 --joint-boost 3"
+    )]
+    Masks(MasksArgs),
+}
+
+#[derive(clap::Args)]
+struct MasksArgs {
+    /// Output file (.safetensors).
+    #[arg(short, long, value_name = "FILE")]
+    output: PathBuf,
+    /// Map resolution.
+    #[arg(long, default_value_t = 128)]
+    resolution: usize,
+    /// Extra L1 weight near joints: weight x (1 + boost) (as `train --joint-boost`).
+    #[arg(long, default_value_t = MaskOptions::default().joint_boost)]
+    joint_boost: f32,
+    /// Distance (m, rest pose) from a joint within which the boost applies.
+    #[arg(long, default_value_t = MaskOptions::default().joint_radius)]
+    joint_radius: f32,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -69,7 +94,70 @@ struct ErrorArgs {
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         Command::Error(a) => run_error(a),
+        Command::Masks(a) => run_masks(a),
     }
+}
+
+fn run_masks(a: MasksArgs) -> anyhow::Result<()> {
+    if a.resolution == 0 || a.resolution > 2048 {
+        return Err(usage(format!(
+            "--resolution {} is outside 1..=2048",
+            a.resolution
+        )));
+    }
+    if !(a.joint_boost.is_finite() && a.joint_boost >= 0.0) {
+        return Err(usage("--joint-boost must be a finite number >= 0"));
+    }
+    if !(a.joint_radius.is_finite() && a.joint_radius > 0.0) {
+        return Err(usage("--joint-radius must be a finite number > 0"));
+    }
+    let model = densebody_body::default_model().context("loading the embedded body model")?;
+    let mapper = UvMapper::for_model(&model, a.resolution).context("UV tables")?;
+    let opts = MaskOptions {
+        joint_radius: a.joint_radius,
+        joint_boost: a.joint_boost,
+    };
+    let m = mapper.loss_masks(&model, opts).context("loss masks")?;
+    let r = a.resolution;
+    let f32_bytes = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
+    let tensors: Vec<(&str, Dtype, Vec<u8>)> = vec![
+        ("weight", Dtype::F32, f32_bytes(&m.weight)),
+        ("tv_right", Dtype::F32, f32_bytes(&m.tv_right)),
+        ("tv_down", Dtype::F32, f32_bytes(&m.tv_down)),
+        ("part", Dtype::U8, m.part.clone()),
+    ];
+    let views = tensors
+        .iter()
+        .map(|(name, dtype, bytes)| {
+            TensorView::new(*dtype, vec![r, r], bytes).map(|v| (name.to_string(), v))
+        })
+        .collect::<Result<Vec<_>, _>>()
+        .context("building the mask tensors")?;
+    let meta = std::collections::HashMap::from([
+        ("uv_layout".to_string(), mapper.layout_id().to_string()),
+        ("body_model".to_string(), model.name.clone()),
+        ("resolution".to_string(), r.to_string()),
+        ("joint_boost".to_string(), a.joint_boost.to_string()),
+        ("joint_radius".to_string(), a.joint_radius.to_string()),
+        ("part_names".to_string(), m.part_names.join(",")),
+        (
+            "layout".to_string(),
+            "row-major [R, R]; part 255 = outside the UV support".to_string(),
+        ),
+    ]);
+    let bytes = safetensors::serialize(views, Some(meta)).context("serialising the masks")?;
+    densebody_cli::batch_temp::write_atomic(&a.output, &bytes)?;
+    println!(
+        "wrote {} ({r}^2, layout {}, {} TV pairs)",
+        a.output.display(),
+        mapper.layout_id(),
+        m.tv_right
+            .iter()
+            .chain(&m.tv_down)
+            .filter(|&&v| v > 0.0)
+            .count()
+    );
+    Ok(())
 }
 
 fn load_model(path: &Option<PathBuf>) -> anyhow::Result<BodyModel> {
@@ -80,7 +168,6 @@ fn load_model(path: &Option<PathBuf>) -> anyhow::Result<BodyModel> {
     }
 }
 
-/// A bad-argument error (exit code 2, like clap's own).
 fn row_json(r: &ErrorRow) -> serde_json::Value {
     serde_json::json!({
         "layout": r.layout,

@@ -96,3 +96,72 @@ fn uvmap_error_failure_paths() {
     let (code, _, err) = run(&["uvmap", "error", "--resolutions", "x"]);
     assert_eq!(code, 2, "{err}");
 }
+
+/// `uvmap masks` writes what the built-in trainer's loss uses: an L1 weight of mean
+/// 1 on the UV support and 0 elsewhere, TV pairs only inside one part.
+#[test]
+fn uvmap_masks_writes_the_loss_masks() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("sub/masks.safetensors");
+    let path = out.to_str().unwrap();
+    let (code, stdout, err) = run(&[
+        "uvmap",
+        "masks",
+        "-o",
+        path,
+        "--resolution",
+        "64",
+        "--joint-boost",
+        "3",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("64^2"), "{stdout}");
+    let bytes = std::fs::read(&out).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let f32s = |name: &str| -> Vec<f32> {
+        let t = st.tensor(name).unwrap();
+        assert_eq!(t.shape(), [64, 64], "{name}");
+        t.data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect()
+    };
+    let (weight, right, down) = (f32s("weight"), f32s("tv_right"), f32s("tv_down"));
+    let part = st.tensor("part").unwrap().data().to_vec();
+    assert_eq!(part.len(), 64 * 64);
+    let support: Vec<usize> = (0..part.len()).filter(|&p| part[p] != 255).collect();
+    assert!(support.len() > 1000, "{} support texels", support.len());
+    let mean = support.iter().map(|&p| weight[p] as f64).sum::<f64>() / support.len() as f64;
+    assert!((mean - 1.0).abs() < 1e-3, "mean weight {mean}");
+    assert!((0..part.len()).all(|p| part[p] != 255 || weight[p] == 0.0));
+    // With boost 3 the weights near joints are 4x those of the same part far away.
+    let max = weight.iter().copied().fold(0.0f32, f32::max);
+    assert!(max > 2.0, "max weight {max}");
+    let mut pairs = 0;
+    for p in 0..part.len() {
+        if right[p] > 0.0 {
+            assert_eq!(part[p], part[p + 1]);
+            assert_ne!(part[p], 255);
+            pairs += 1;
+        }
+        if down[p] > 0.0 {
+            assert_eq!(part[p], part[p + 64]);
+            pairs += 1;
+        }
+    }
+    assert!(pairs > support.len(), "{pairs} pairs");
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let meta = meta.metadata().clone().unwrap();
+    assert_eq!(meta["uv_layout"], "anny-body-v1");
+    assert_eq!(meta["joint_boost"], "3");
+    for bad in [
+        &["--resolution", "0"][..],
+        &["--joint-boost", "-1"],
+        &["--joint-radius", "nan"],
+    ] {
+        let mut args = vec!["uvmap", "masks", "-o", path];
+        args.extend_from_slice(bad);
+        let (code, _, err) = run(&args);
+        assert_eq!(code, 2, "{bad:?}: {err}");
+    }
+}
