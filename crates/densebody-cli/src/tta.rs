@@ -91,6 +91,7 @@ pub fn average_views(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use densebody_uvmap::experiment::{mirror_body, sample_bodies};
 
     fn dist(a: [f32; 3], b: [f32; 3]) -> f32 {
         ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
@@ -105,15 +106,8 @@ mod tests {
         let mapper = UvMapper::for_model(m, 128).unwrap();
         let views = views(true, &mapper);
         assert_eq!(views, [View::Crop, View::Mirrored]);
-        let verts = &densebody_uvmap::experiment::sample_bodies(m, 1, 5, 0.3).unwrap()[0];
-        let mirror = m.mirror.as_ref().unwrap();
-        let mirrored: Vec<[f32; 3]> = mirror
-            .iter()
-            .map(|&o| {
-                let p = verts[o as usize];
-                [-p[0], p[1], p[2]]
-            })
-            .collect();
+        let verts = &sample_bodies(m, 1, 5, 0.3).unwrap()[0];
+        let mirrored = mirror_body(verts, m.mirror.as_ref().unwrap());
         let shift = [0.02f32, -0.04, 0.01];
         let shifted: Vec<[f32; 3]> = verts
             .iter()
@@ -125,37 +119,28 @@ mod tests {
         ];
         let avg = average_views(&mapper, &views, &maps).unwrap();
         let back = mapper.resample(&avg).unwrap();
-        let errs: Vec<f32> = back
-            .iter()
-            .zip(verts)
-            .map(|(a, v)| {
-                let half = [
-                    v[0] + shift[0] / 2.0,
-                    v[1] + shift[1] / 2.0,
-                    v[2] + shift[2] / 2.0,
-                ];
-                dist(*a, half) * 1e3
-            })
-            .collect();
-        let mean = errs.iter().sum::<f32>() / errs.len() as f32;
+        // Mean distance (mm) of re-sampled vertices to the body moved by half the shift.
+        let mean_to_half_shift = |got: &[[f32; 3]]| -> f32 {
+            got.iter()
+                .zip(verts)
+                .map(|(a, v)| {
+                    let half = [
+                        v[0] + shift[0] / 2.0,
+                        v[1] + shift[1] / 2.0,
+                        v[2] + shift[2] / 2.0,
+                    ];
+                    dist(*a, half) * 1e3
+                })
+                .sum::<f32>()
+                / verts.len() as f32
+        };
+        let mean = mean_to_half_shift(&back);
         eprintln!("flip-averaged map vs body + shift / 2: mean {mean:.3} mm");
         assert!(mean < 4.0, "mean {mean} mm");
         // Averaging the crop's map with itself mirrored would not give the body.
         let wrong = average_views(&mapper, &views, &[maps[0].clone(), maps[0].clone()]).unwrap();
         let wrong_back = mapper.resample(&wrong).unwrap();
-        let wrong_mean = wrong_back
-            .iter()
-            .zip(verts)
-            .map(|(a, v)| {
-                let half = [
-                    v[0] + shift[0] / 2.0,
-                    v[1] + shift[1] / 2.0,
-                    v[2] + shift[2] / 2.0,
-                ];
-                dist(*a, half) * 1e3
-            })
-            .sum::<f32>()
-            / verts.len() as f32;
+        let wrong_mean = mean_to_half_shift(&wrong_back);
         eprintln!("the crop's map averaged with itself mirrored: mean {wrong_mean:.1} mm");
         assert!(wrong_mean > 5.0 * mean, "{wrong_mean} vs {mean}");
     }

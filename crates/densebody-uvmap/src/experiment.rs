@@ -70,6 +70,19 @@ pub fn sample_bodies(
         .collect()
 }
 
+/// The mirror image of a posed body through x = 0, vertex for vertex: vertex i of
+/// the result is vertex `mirror[i]` with x negated (what `UvMapper::flip_map`
+/// should turn a body's map into).
+pub fn mirror_body(vertices: &[[f32; 3]], mirror: &[u32]) -> Vec<[f32; 3]> {
+    mirror
+        .iter()
+        .map(|&o| {
+            let p = vertices[o as usize];
+            [-p[0], p[1], p[2]]
+        })
+        .collect()
+}
+
 /// Measures one layout at one resolution on pre-sampled bodies.
 pub fn measure(
     model: &BodyModel,

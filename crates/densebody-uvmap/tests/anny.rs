@@ -1,7 +1,7 @@
 //! Checks on the embedded Anny body model: re-sampling error, flip, masks, speed.
 
 use densebody_body::BodyModel;
-use densebody_uvmap::experiment::{measure, sample_bodies};
+use densebody_uvmap::experiment::{measure, mirror_body, sample_bodies};
 use densebody_uvmap::{
     layout_for, Layout, MaskOptions, UvMapper, DEFAULT_LAYOUT, DEFAULT_RESOLUTION,
 };
@@ -38,13 +38,7 @@ fn flip_of_a_body_resamples_to_the_mirrored_body() {
     );
     let verts = &sample_bodies(&m, 1, 3, 0.3).unwrap()[0];
     let mirror = m.mirror.as_ref().unwrap();
-    let mirrored: Vec<[f32; 3]> = mirror
-        .iter()
-        .map(|&o| {
-            let p = verts[o as usize];
-            [-p[0], p[1], p[2]]
-        })
-        .collect();
+    let mirrored = mirror_body(verts, mirror);
     let map = mapper.render(verts).unwrap();
     let flipped = mapper.flip_map(&map).unwrap();
     let back = mapper.resample(&flipped).unwrap();

@@ -1,7 +1,7 @@
 //! Re-sampling, flipping, masks and repacking on the synthetic sheet and cube.
 
 use densebody_body::{BodyModel, Pose};
-use densebody_uvmap::experiment::{measure, sample_bodies};
+use densebody_uvmap::experiment::{measure, mirror_body, sample_bodies};
 use densebody_uvmap::layout::{repack, RepackWeights};
 use densebody_uvmap::masks::NO_PART;
 use densebody_uvmap::{
@@ -147,13 +147,7 @@ fn flip_twice_is_identity_and_flip_mirrors_the_body() {
         );
         // The flipped map of a body re-samples to the mirrored body.
         let mirror = m.mirror.as_ref().unwrap();
-        let mirrored: Vec<[f32; 3]> = mirror
-            .iter()
-            .map(|&o| {
-                let p = verts[o as usize];
-                [-p[0], p[1], p[2]]
-            })
-            .collect();
+        let mirrored = mirror_body(&verts, mirror);
         let back = mapper.resample(&mapper.flip_map(&map).unwrap()).unwrap();
         let direct = mapper.resample(&mapper.render(&mirrored).unwrap()).unwrap();
         let e = back
