@@ -12,8 +12,8 @@ pub enum PoseError {
         #[source]
         source: std::io::Error,
     },
-    /// The file exists but tract could not parse, type or optimise it (truncated,
-    /// not ONNX, or an operator tract lacks).
+    /// The file exists but does not decode as an ONNX model (truncated, not ONNX,
+    /// inconsistent tensors).
     #[error("pose model {path}: not a usable ONNX model: {message}")]
     ModelInvalid { path: PathBuf, message: String },
     #[error("pose model {path}: {problem}")]

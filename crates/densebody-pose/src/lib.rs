@@ -1,7 +1,8 @@
 //! Photo -> people (BlazePose GHUM 3D).
 //!
-//! Reproduces MediaPipe's legacy Pose still-image graph with its two models run by
-//! tract: the person detector on the letterboxed photo, then, for every person
+//! Reproduces MediaPipe's legacy Pose still-image graph with its two models run on
+//! the crate's own ONNX runtime (`graph`: the models' small op set on NHWC
+//! kernels, checked against tract in the tests): the person detector on the letterboxed photo, then, for every person
 //! (MediaPipe keeps only the first), the heavy landmark model on a rotated crop.
 //! Crops are made with an exact emulation of OpenCV's fixed-point warp so that the
 //! results match MediaPipe's to a fraction of a pixel.
@@ -9,6 +10,7 @@
 mod anchors;
 mod detection;
 mod error;
+mod graph;
 mod homography;
 mod landmarks;
 mod mask;

@@ -163,9 +163,9 @@ fn photos_without_people_give_nobody_either_way() {
 }
 
 /// Photos searched in parallel from rayon workers and from plain threads at once:
-/// the same people as one at a time, and no panic (tract's pool, entered from a
-/// rayon worker, used to make it steal a second search that re-entered tract's
-/// thread-local executor).
+/// the same people as one at a time, and no panic or deadlock (the pose models'
+/// own pool must not be entered from a rayon worker: it would steal the caller's
+/// other jobs).
 #[test]
 fn parallel_callers_get_the_same_people() {
     use rayon::prelude::*;

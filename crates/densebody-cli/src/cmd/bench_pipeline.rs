@@ -270,7 +270,7 @@ pub fn run(a: PipelineBenchArgs) -> anyhow::Result<()> {
     }
     match &reference {
         Some(Ok(r)) => println!(
-            "reference: onnxruntime {} on {} thread(s), one run of the same ONNX file; ours: tract on {pose_threads} thread(s), {} detector and {} landmark runs per photo (the ratio divides by them)",
+            "reference: onnxruntime {} on {} thread(s), one run of the same ONNX file; ours: densebody-pose's runtime on {pose_threads} thread(s), {} detector and {} landmark runs per photo (the ratio divides by them)",
             r["onnxruntime"].as_str().unwrap_or("?"),
             r["threads"],
             cold.detector_runs,
