@@ -35,7 +35,9 @@ pub use model::{
 pub use skin::SparseSkin;
 
 /// The embedded default body model asset (converted from Anny 0.6.2, CC0 + Apache-2.0).
-pub const DEFAULT_ASSET: &[u8] = include_bytes!("../../../assets/body/anny_body.safetensors");
+/// A `static`, so the binary holds one copy: a `const` slice was copied into
+/// every crate that used it (9.3 MB each).
+pub static DEFAULT_ASSET: &[u8] = include_bytes!("../../../assets/body/anny_body.safetensors");
 
 /// Loads the embedded default body model.
 pub fn default_model() -> Result<BodyModel, BodyError> {

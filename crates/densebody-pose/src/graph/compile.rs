@@ -364,6 +364,58 @@ mod tests {
         ));
     }
 
+    /// Damaged copies of the shipped detector (bytes flipped, cut short) compile
+    /// or fail with an error, and what compiles runs without a panic.
+    #[test]
+    fn damaged_models_fail_cleanly() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../assets/pose")
+            .join(crate::DETECTOR_FILE);
+        let Ok(good) = std::fs::read(&path) else {
+            assert!(
+                !std::env::var("CI").is_ok_and(|v| v == "true"),
+                "CI=true but {} is missing",
+                path.display()
+            );
+            eprintln!("skipping: {} not found", path.display());
+            return;
+        };
+        let side = crate::DETECTOR_INPUT;
+        let input = vec![0.25f32; side * side * 3];
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let (mut compiled, mut refused) = (0, 0);
+        for round in 0..60 {
+            let mut bytes = good.clone();
+            if round % 3 == 0 {
+                bytes.truncate((next() as usize) % good.len());
+            } else {
+                // Flips in the first 64 KiB, where the graph structure and the
+                // small tensors' headers are.
+                for _ in 0..1 + round % 8 {
+                    let i = (next() as usize) % good.len().min(65_536);
+                    bytes[i] ^= 1 << (next() % 8);
+                }
+            }
+            match compile(&bytes, &[1, side, side, 3]) {
+                Ok(g) => {
+                    compiled += 1;
+                    let _ = g.run(&input, 1);
+                }
+                Err(_) => refused += 1,
+            }
+        }
+        assert!(
+            refused > 0,
+            "no damaged copy was refused ({compiled} compiled)"
+        );
+    }
+
     #[test]
     fn declared_input_shape_is_checked() {
         assert_eq!(input_mismatch(&[1, 256, 256, 3], &[1, 256, 256, 3]), None);

@@ -9,6 +9,10 @@ use std::collections::HashMap;
 
 type Result<T> = std::result::Result<T, CompileError>;
 
+/// Largest activation (values) a model may ask for: 16x the landmark model's
+/// largest (256 x 256 x 24 after its stem would be 1.5 M).
+const MAX_ACTIVATION: usize = 1 << 26;
+
 fn attr<'a>(node: &'a NodeProto, name: &str) -> Option<&'a AttributeProto> {
     node.attribute.iter().find(|a| a.name == name)
 }
@@ -87,6 +91,16 @@ impl Builder {
 
     fn push(&mut self, node: &NodeProto, op: Op, inputs: Vec<usize>, shape: Shape) -> Result<()> {
         let name = Self::output_name(node)?.to_string();
+        // Shapes come from the file: one that would need an absurd buffer is
+        // refused here, before anything is allocated for it.
+        let dims = shape.dims();
+        let size = dims.iter().try_fold(1usize, |n, &d| n.checked_mul(d));
+        if size.is_none_or(|n| n > MAX_ACTIVATION) {
+            return unsupported(format!(
+                "{} {:?}: output {dims:?} is larger than {MAX_ACTIVATION} values",
+                node.op_type, node.name
+            ));
+        }
         let output = self.shapes.len();
         self.shapes.push(shape);
         self.ids.insert(name, output);
@@ -96,9 +110,9 @@ impl Builder {
 
     fn act(&self, v: usize, node: &NodeProto) -> Result<(usize, usize, usize)> {
         match &self.shapes[v] {
-            Shape::Act { c, h, w } => Ok((*h, *w, *c)),
+            Shape::Act { c, h, w } if *c > 0 && *h > 0 && *w > 0 => Ok((*h, *w, *c)),
             s => unsupported(format!(
-                "{} {:?}: input of shape {:?} (an NCHW image expected)",
+                "{} {:?}: input of shape {:?} (a non-empty NCHW image expected)",
                 node.op_type,
                 node.name,
                 s.dims()
