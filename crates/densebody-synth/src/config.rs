@@ -54,6 +54,16 @@ pub struct SynthConfig {
     pub occluder_probability: f32,
     /// Apply photo-like degradations (colour jitter, blur, noise, JPEG).
     pub degrade: bool,
+    /// Render the photo-like image. Off, a sample is only its geometry (shape,
+    /// pose, camera, position map; what the landmark / mask evidence of a
+    /// pose-only network is drawn from) and its image a flat grey: no
+    /// visibility pass, shading, background, occluders or degradations.
+    #[serde(default = "render_by_default")]
+    pub render_image: bool,
+}
+
+fn render_by_default() -> bool {
+    true
 }
 
 impl Default for SynthConfig {
@@ -67,6 +77,7 @@ impl Default for SynthConfig {
             clip_probability: 0.6,
             occluder_probability: 0.3,
             degrade: true,
+            render_image: true,
         }
     }
 }

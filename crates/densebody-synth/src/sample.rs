@@ -203,6 +203,64 @@ impl Synthesizer {
                 inv_z: 1.0 / p[2],
             }
         }));
+        let (image, background, occluders, degradations) = if cfg.render_image {
+            self.render_image(key, &posed.vertices, &camera, ws)?
+        } else {
+            // The grey of an empty crop; the image streams are not drawn.
+            (vec![128u8; res * res * 3], "none", 0, Degradations::none())
+        };
+
+        let joints_3d: Vec<[f32; 3]> = joints24.iter().map(|&j| camera.to_camera(j)).collect();
+        let joints_2d: Vec<[f32; 2]> = joints_3d.iter().map(|&j| camera.project(j)).collect();
+        let root_depth = joints_3d[0][2];
+        let frame = self.crop_frame(&camera, root_depth)?;
+        let crop_verts = frame
+            .points_to_map(&ws.cam_verts)
+            .map_err(|e| SynthError::Config(format!("crop frame: {e}")))?;
+        let map = self
+            .mapper
+            .render(&crop_verts)
+            .map_err(|e| SynthError::Config(format!("position map: {e}")))?;
+
+        let rig_name = model.rigs[sampled.rig].name.clone();
+        Ok(Sample {
+            image,
+            resolution: res,
+            map,
+            map_resolution: self.mapper.resolution(),
+            meta: SampleMeta {
+                index: key.index,
+                seed: key.seed,
+                split: key.split,
+                beta,
+                rig: rig_name,
+                theta: sampled.pose.rotations,
+                pose_source: sampled.source,
+                joints_3d,
+                joints_2d,
+                camera,
+                crop,
+                root_depth,
+                background: background.to_string(),
+                occluders,
+                degradations,
+            },
+        })
+    }
+
+    /// The photo-like image of a posed sample (`ws.screen` / `ws.cam_verts`
+    /// already projected): visibility, shading, background, occluders,
+    /// degradations. Returns (image, background name, occluders, degradations).
+    fn render_image(
+        &self,
+        key: SampleKey,
+        vertices: &[[f32; 3]],
+        camera: &Camera,
+        ws: &mut Workspace,
+    ) -> Result<(Vec<u8>, &'static str, usize, Degradations), SynthError> {
+        let model = &*self.model;
+        let cfg = &self.config;
+        let res = cfg.resolution;
         let vis = ws.vis.get_or_insert_with(|| VisBuffer::new(res, res));
         vis.reset(res, res);
         vis.draw(&ws.screen, &model.faces, true);
@@ -224,7 +282,7 @@ impl Synthesizer {
             (camera.fx * k, camera.fy * k, camera.cx * k, camera.cy * k);
         (half_cam.width, half_cam.height) = (half, half);
         let mut rng = key.rng(Stream::Background);
-        let floor_y = posed.vertices.iter().map(|v| v[1]).fold(f32::MAX, f32::min);
+        let floor_y = vertices.iter().map(|v| v[1]).fold(f32::MAX, f32::min);
         let background = draw_background(
             &mut Canvas {
                 width: half,
@@ -294,42 +352,7 @@ impl Synthesizer {
             jpeg_roundtrip(&mut image, res, res, degradations.jpeg_quality)?;
         }
 
-        let joints_3d: Vec<[f32; 3]> = joints24.iter().map(|&j| camera.to_camera(j)).collect();
-        let joints_2d: Vec<[f32; 2]> = joints_3d.iter().map(|&j| camera.project(j)).collect();
-        let root_depth = joints_3d[0][2];
-        let frame = self.crop_frame(&camera, root_depth)?;
-        let crop_verts = frame
-            .points_to_map(&ws.cam_verts)
-            .map_err(|e| SynthError::Config(format!("crop frame: {e}")))?;
-        let map = self
-            .mapper
-            .render(&crop_verts)
-            .map_err(|e| SynthError::Config(format!("position map: {e}")))?;
-
-        let rig_name = model.rigs[sampled.rig].name.clone();
-        Ok(Sample {
-            image,
-            resolution: res,
-            map,
-            map_resolution: self.mapper.resolution(),
-            meta: SampleMeta {
-                index: key.index,
-                seed: key.seed,
-                split: key.split,
-                beta,
-                rig: rig_name,
-                theta: sampled.pose.rotations,
-                pose_source: sampled.source,
-                joints_3d,
-                joints_2d,
-                camera,
-                crop,
-                root_depth,
-                background: background.to_string(),
-                occluders,
-                degradations,
-            },
-        })
+        Ok((image, background, occluders, degradations))
     }
 
     /// The crop frame of a sample: the sample image is the crop (box = whole image).

@@ -299,3 +299,27 @@ fn builtin_clips_on_the_default_model_are_split_by_clip() {
         .filter(|c| c.name.starts_with("01_"))
         .all(|c| c.frames.len() > 100));
 }
+
+/// Geometry-only samples carry the same geometry as rendered ones (the image
+/// streams are separate), with a flat grey image and no image metadata.
+#[test]
+fn geometry_only_keeps_the_geometry_and_skips_the_image() {
+    let full = synth(small());
+    let geom = synth(SynthConfig {
+        render_image: false,
+        ..small()
+    });
+    for i in 0..6 {
+        let a = full.generate(9, Split::Train, i).unwrap();
+        let b = geom.generate(9, Split::Train, i).unwrap();
+        assert_eq!(a.map, b.map);
+        assert_eq!(a.meta.beta, b.meta.beta);
+        assert_eq!(a.meta.theta, b.meta.theta);
+        assert_eq!(a.meta.joints_2d, b.meta.joints_2d);
+        assert_eq!(a.meta.camera, b.meta.camera);
+        assert_eq!(b.image.len(), a.image.len());
+        assert!(b.image.iter().all(|&v| v == 128));
+        assert!(a.image.iter().any(|&v| v != 128));
+        assert_eq!((b.meta.background.as_str(), b.meta.occluders), ("none", 0));
+    }
+}

@@ -277,6 +277,8 @@ impl<'o> Run<'o> {
         let config = SynthConfig {
             resolution: r,
             map_resolution: r,
+            // A pose-only network never sees the image: do not render it.
+            render_image: net.cfg.input.uses_rgb(),
             ..SynthConfig::default()
         };
         let synth = Arc::new(Synthesizer::with_mapper(

@@ -63,6 +63,11 @@ pub struct Args {
     /// Measure throughput only (samples/s, per core); writes nothing.
     #[arg(long)]
     pub bench: bool,
+    /// Geometry only: shape, pose, camera and position map, the image a flat grey
+    /// (what training a pose-only network uses: no shading, background,
+    /// occluders or degradations).
+    #[arg(long)]
+    pub geometry_only: bool,
     /// Body model (.safetensors asset, SMPL .npz/.pkl); default: the embedded model.
     #[arg(long, value_name = "MODEL")]
     pub body: Option<PathBuf>,
@@ -119,6 +124,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let config = SynthConfig {
         resolution: args.resolution,
         map_resolution: args.map_resolution.unwrap_or(args.resolution),
+        render_image: !args.geometry_only,
         ..SynthConfig::default()
     };
     config.validate().map_err(usage)?;
