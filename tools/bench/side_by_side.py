@@ -4,7 +4,7 @@
 same machine load. Prints min / median per framework and the ratios.
 
 usage: python3 tools/bench/side_by_side.py [--torch-python PY] [--densebody BIN]
-           [--reps N] [--train-reps N] [--skip-train] [--onnx] [--json OUT]
+           [--reps N] [--train-reps N] [--skip-train] [--onnx [--onnx-res 128,256]] [--json OUT]
            [--threads N] [--cases infer,train128,...]
 --threads N runs both frameworks with N threads (RAYON_NUM_THREADS for ours,
 torch_reference.py --threads N for torch and ONNX Runtime); the default is the
@@ -71,6 +71,7 @@ def main():
     ap.add_argument("--rounds", type=int, default=2, help="interleaved rounds per case")
     ap.add_argument("--skip-train", action="store_true")
     ap.add_argument("--onnx", action="store_true")
+    ap.add_argument("--onnx-res", default="256", help="resolutions of the ONNX Runtime comparison, comma separated (the shipped weights are 128)")
     ap.add_argument("--json", help="also write all figures to this file")
     ap.add_argument("--threads", type=int, help="threads for both frameworks (default: the reference's 2)")
     ap.add_argument("--cases", default="infer,infer-cl,infer8,train128,train256",
@@ -106,13 +107,20 @@ def main():
               f"torch {t['min']*1e3:8.1f} / {t['median']*1e3:8.1f} ms (min / median), ratio {rows[-1]['ratio_min']:.2f} / "
               f"{rows[-1]['ratio_median']:.2f}, {batch / o['min']:.2f} vs {batch / t['min']:.2f} img/s, "
               f"densebody peak RSS {o['rss']:.0f} MiB, load <= {o['load']:.1f}", flush=True)
-    if a.onnx:
-        t = min((torch(a.torch_python, "onnx", 256, 1, a.reps) for _ in range(a.rounds)), key=lambda r: r["min"])
-        base = [r for r in rows if r["mode"] == "infer" and r["batch"] == 1]
-        o = base[0]["ours"] if base else ours(a.densebody, "infer", 256, 1, a.reps)
-        print(f"infer 256^2 b1 vs onnxruntime: densebody {o['min']*1e3:.1f} ms, onnxruntime {t['min']*1e3:.1f} / {t['median']*1e3:.1f} ms, "
-              f"ratio {o['min'] / t['min']:.2f}")
-        rows.append(dict(mode="infer-onnx", res=256, batch=1, ours=o, onnx=t, ratio_min=o["min"] / t["min"]))
+    for res in [int(r) for r in a.onnx_res.split(",") if r] if a.onnx else []:
+        # Interleaved rounds, as above: both see the same machine load.
+        runs = {"ours": [], "onnx": []}
+        for _ in range(a.rounds):
+            runs["ours"].append(ours(a.densebody, "infer", res, 1, a.reps))
+            runs["onnx"].append(torch(a.torch_python, "onnx", res, 1, a.reps))
+        med = lambda k: sorted(r["median"] for r in runs[k])[len(runs[k]) // 2]
+        o = dict(min=min(r["min"] for r in runs["ours"]), median=med("ours"))
+        t = dict(min=min(r["min"] for r in runs["onnx"]), median=med("onnx"))
+        print(f"infer {res}^2 b1 vs onnxruntime: densebody {o['min']*1e3:.1f} / {o['median']*1e3:.1f} ms, "
+              f"onnxruntime {t['min']*1e3:.1f} / {t['median']*1e3:.1f} ms (min / median), "
+              f"ratio {o['min'] / t['min']:.2f} / {o['median'] / t['median']:.2f}", flush=True)
+        rows.append(dict(mode="infer-onnx", res=res, batch=1, ours=o, onnx=t, ratio_min=o["min"] / t["min"],
+                         ratio_median=o["median"] / t["median"]))
     if a.json:
         with open(a.json + ".tmp", "w") as f:
             json.dump(dict(date=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), cpus=os.cpu_count(),
