@@ -62,6 +62,11 @@ fn person_picks_by_index_and_box() {
         let r = run(&args);
         assert_eq!(r.code, 0, "{}", r.stderr);
         let v: serde_json::Value = serde_json::from_str(&r.stdout).unwrap();
+        // The guided fit follows the landmarks it was given (PCK against the
+        // landmark model, within 0.1 of the person's height).
+        let pck = v["landmark_pck"]["0.1"].as_f64().unwrap_or(-1.0);
+        let strict = v["landmark_pck"]["0.05"].as_f64().unwrap_or(2.0);
+        assert!((0.9..=1.0).contains(&pck) && strict <= pck, "{v}");
         v["person"].clone()
     };
     let right = json(&["--person", "1"]);

@@ -135,6 +135,9 @@ pub struct GuidedFit {
     pub landmarks_input: Vec<[f32; 3]>,
     /// Median 2D distance of the seen landmarks (winning labelling), input units.
     pub reprojection_median: f32,
+    /// Per landmark, the 2D distance of the fitted landmark from the observed one
+    /// (winning labelling, input units); None where unseen.
+    pub reprojection: Vec<Option<f32>>,
     /// Input units per world-landmark metre (None without world landmarks).
     pub world_scale: Option<f32>,
     /// The mixture component in force at the end (None without a mixture prior).
@@ -587,6 +590,9 @@ pub fn fit_guided(
             (e, ob.conf[l] as f64)
         })
         .collect();
+    let reprojection: Vec<Option<f32>> = (0..NUM_LANDMARKS)
+        .map(|l| (ob.conf[l] > 0.0).then(|| (lm[l][0] - ob.p2[l][0]).hypot(lm[l][1] - ob.p2[l][1])))
+        .collect();
     let reproj = if d2.is_empty() {
         f32::NAN
     } else {
@@ -613,6 +619,7 @@ pub fn fit_guided(
         other_cost: other,
         landmarks_input: lm,
         reprojection_median: reproj,
+        reprojection,
         world_scale: world_scale.map(|s| s as f32),
         prior_component,
     })

@@ -101,6 +101,10 @@ pub struct Outcome {
     /// Median distance (photo pixels) of the fitted body's landmarks from the
     /// detected ones (keypoint-guided fits only).
     pub landmark_error_px: Option<f64>,
+    /// Share of the seen landmarks whose fitted position lies within 0.05 and 0.1
+    /// of the person's box height of the detected one (PCK against the landmark
+    /// model: does the fit follow the evidence?); keypoint-guided fits only.
+    pub landmark_pck: Option<[f64; 2]>,
     /// Wall time of each stage of this reconstruction.
     pub times: StageTimes,
 }
@@ -619,8 +623,21 @@ impl Pipeline {
                 )
                 .map(|g| {
                     // Map-frame units to photo pixels: half the crop side per unit.
-                    let px = f64::from(g.reprojection_median) * crop.w / 2.0;
-                    (g.fit, Some(px))
+                    let to_px = crop.w / 2.0;
+                    let px = f64::from(g.reprojection_median) * to_px;
+                    let errors: Vec<f64> = g
+                        .reprojection
+                        .iter()
+                        .flatten()
+                        .map(|&e| f64::from(e) * to_px)
+                        .collect();
+                    let h = p.body_box[3];
+                    let share = |f: f64| {
+                        let n = errors.iter().filter(|&&e| e <= f * h).count();
+                        n as f64 / errors.len() as f64
+                    };
+                    let pck = (!errors.is_empty() && h > 0.0).then(|| [share(0.05), share(0.1)]);
+                    (g.fit, Some((px, pck)))
                 })
             }
             _ => densebody_fit::fit_vertices_prepared(
@@ -632,7 +649,7 @@ impl Pipeline {
             .map(|f| (f, None)),
         };
         times.fit_ms = ms_since(t);
-        let (fit, reprojection_px) = match fitted {
+        let (fit, reprojection) = match fitted {
             Ok(f) => f,
             // The targets are finite (checked above), so an input the fitter refuses
             // (e.g. a mirror image) means the prediction is no body at all.
@@ -662,6 +679,10 @@ impl Pipeline {
             });
         }
         let mut warnings = Vec::new();
+        let (reprojection_px, landmark_pck) = match reprojection {
+            Some((px, pck)) => (Some(px), pck),
+            None => (None, None),
+        };
         if let (Some(px), Some(p)) = (reprojection_px, person) {
             // With the pose model the landmarks are the evidence; the dense
             // residual measures the distance to the network's map, which the
@@ -715,6 +736,7 @@ impl Pipeline {
             warnings,
             person: None,
             landmark_error_px: reprojection_px,
+            landmark_pck,
             times,
         })
     }

@@ -161,6 +161,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "crop_box": [c.x, c.y, c.w, c.h],
             "fit_residual_mm": outcome.fit_residual_mm,
             "landmark_error_px": outcome.landmark_error_px,
+            "landmark_pck": outcome.landmark_pck.map(|[a, b]| serde_json::json!({"0.05": a, "0.1": b})),
             "warnings": outcome.warnings,
         });
         if let Some(p) = &outcome.person {
