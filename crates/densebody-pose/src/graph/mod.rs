@@ -17,7 +17,7 @@ mod tract_check;
 
 pub(crate) use compile::{compile, CompileError};
 
-use ops::{Clamp, Conv};
+use ops::{Buffers, Clamp, Conv};
 
 /// Logical shape of a value. `Act` is ONNX's `[1, c, h, w]` stored channels-last
 /// (`h x w x c`); `Flat` is any other tensor, stored row-major as ONNX orders it.
@@ -132,12 +132,15 @@ impl Graph {
             ));
         }
         let mut vals: Vec<Option<Vec<f32>>> = vec![None; self.shapes.len()];
+        let mut bufs = Buffers::default();
         vals[self.input] = Some(input.to_vec());
         for (i, step) in self.steps.iter().enumerate() {
-            let out = self.eval(step, &mut vals, &self.dead_after[i], threads)?;
+            let out = self.eval(step, &mut vals, &self.dead_after[i], threads, &mut bufs)?;
             vals[step.output] = Some(out);
             for &v in &self.dead_after[i] {
-                vals[v] = None;
+                if let Some(b) = vals[v].take() {
+                    bufs.give(b);
+                }
             }
         }
         self.outputs
@@ -156,12 +159,13 @@ impl Graph {
         vals: &mut [Option<Vec<f32>>],
         dead: &[usize],
         threads: usize,
+        bufs: &mut Buffers,
     ) -> Result<Vec<f32>, String> {
         let shape = &self.shapes[step.inputs[0]];
         let take_first = |vals: &mut [Option<Vec<f32>>]| take_or_clone(vals, step, dead);
         Ok(match &step.op {
             Op::Relabel => take_first(vals)?,
-            Op::Conv(c) => c.forward(read(vals, step.inputs[0])?, threads),
+            Op::Conv(c) => c.forward(read(vals, step.inputs[0])?, threads, bufs),
             Op::Add(clamp) => {
                 let mut a = take_first(vals)?;
                 let b = read(vals, step.inputs[1])?;
@@ -189,18 +193,25 @@ impl Graph {
                 *after,
                 *value,
                 threads,
+                bufs,
             ),
-            Op::MaxPool { k, s } => {
-                ops::max_pool(read(vals, step.inputs[0])?, shape.hwc(), *k, *s, threads)
-            }
+            Op::MaxPool { k, s } => ops::max_pool(
+                read(vals, step.inputs[0])?,
+                shape.hwc(),
+                *k,
+                *s,
+                threads,
+                bufs,
+            ),
             Op::Resize { oh, ow } => ops::resize_bilinear(
                 read(vals, step.inputs[0])?,
                 shape.hwc(),
                 (*oh, *ow),
                 threads,
+                bufs,
             ),
             Op::DepthToSpace(b) => {
-                ops::depth_to_space(read(vals, step.inputs[0])?, shape.hwc(), *b)
+                ops::depth_to_space(read(vals, step.inputs[0])?, shape.hwc(), *b, bufs)
             }
             Op::Concat { outer, inner } => {
                 let total: usize = inner.iter().sum();
@@ -215,7 +226,7 @@ impl Graph {
             Op::ToNchw => {
                 let (h, w, c) = shape.hwc();
                 let x = read(vals, step.inputs[0])?;
-                let mut out = vec![0.0f32; x.len()];
+                let mut out = bufs.take(x.len());
                 for p in 0..h * w {
                     for ch in 0..c {
                         out[ch * h * w + p] = x[p * c + ch];

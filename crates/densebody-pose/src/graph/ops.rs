@@ -37,6 +37,42 @@ fn clamp_opt(c: Option<Clamp>, v: &mut [f32]) {
     }
 }
 
+/// Output buffers recycled within one graph run. A buffer at least as large as
+/// asked for is cut to size, its stale values left for the kernel to overwrite
+/// (every kernel writes all of its output), so no op pays for a fresh
+/// allocation or for zeroing.
+#[derive(Default)]
+pub(crate) struct Buffers(Vec<Vec<f32>>);
+
+impl Buffers {
+    /// A buffer of `n` floats (contents unspecified).
+    pub(crate) fn take(&mut self, n: usize) -> Vec<f32> {
+        let best = (self.0.iter().enumerate())
+            .filter(|(_, b)| b.capacity() >= n)
+            .min_by_key(|(_, b)| b.capacity())
+            .map(|(i, _)| i);
+        match best {
+            Some(i) => {
+                let mut b = self.0.swap_remove(i);
+                if b.len() >= n {
+                    b.truncate(n);
+                } else {
+                    b.resize(n, 0.0);
+                }
+                b
+            }
+            None => vec![0.0; n],
+        }
+    }
+
+    /// Returns a buffer for reuse.
+    pub(crate) fn give(&mut self, b: Vec<f32>) {
+        if b.capacity() > 0 {
+            self.0.push(b);
+        }
+    }
+}
+
 /// Outputs below this many floats run on one thread.
 const PARALLEL_MIN_FLOATS: usize = 32 * 1024;
 /// Matrix products below this many multiply-adds run on one thread.
@@ -169,9 +205,9 @@ impl Conv {
         self.clamp_all(out, threads);
     }
 
-    pub(crate) fn forward(&self, x: &[f32], threads: usize) -> Vec<f32> {
+    pub(crate) fn forward(&self, x: &[f32], threads: usize, bufs: &mut Buffers) -> Vec<f32> {
         let g = &self.geom;
-        let mut out = vec![0.0f32; g.oh * g.ow * g.cout];
+        let mut out = bufs.take(g.oh * g.ow * g.cout);
         match self.kind {
             ConvKind::Depthwise => {
                 for_rows(
@@ -194,9 +230,10 @@ impl Conv {
             }
             ConvKind::General => {
                 let kdim = g.kh * g.kw * g.cin;
-                let mut cols = vec![0.0f32; g.oh * g.ow * kdim];
+                let mut cols = bufs.take(g.oh * g.ow * kdim);
                 for_rows(&mut cols, g.ow * kdim, threads, &Im2colRows { g, x });
                 self.product(g.oh * g.ow, kdim, &cols, &mut out, threads);
+                bufs.give(cols);
             }
         }
         out
@@ -431,13 +468,15 @@ pub(crate) fn pad(
     after: [usize; 3],
     value: f32,
     threads: usize,
+    bufs: &mut Buffers,
 ) -> Vec<f32> {
     let (oc, oh, ow) = (
         before[0] + c + after[0],
         before[1] + h + after[1],
         before[2] + w + after[2],
     );
-    let mut out = vec![value; oh * ow * oc];
+    let mut out = bufs.take(oh * ow * oc);
+    out.fill(value);
     let k = PadRows {
         x,
         hwc: (h, w, c),
@@ -476,9 +515,10 @@ pub(crate) fn max_pool(
     k: usize,
     s: usize,
     threads: usize,
+    bufs: &mut Buffers,
 ) -> Vec<f32> {
     let (oh, ow) = ((h - k) / s + 1, (w - k) / s + 1);
-    let mut out = vec![0.0f32; oh * ow * c];
+    let mut out = bufs.take(oh * ow * c);
     for_rows(
         &mut out,
         ow * c,
@@ -537,6 +577,7 @@ pub(crate) fn resize_bilinear(
     (h, w, c): (usize, usize, usize),
     (oh, ow): (usize, usize),
     threads: usize,
+    bufs: &mut Buffers,
 ) -> Vec<f32> {
     let k = ResizeRows {
         x,
@@ -544,7 +585,7 @@ pub(crate) fn resize_bilinear(
         oh,
         cols: (0..ow).map(|o| half_pixel(o, ow, w)).collect(),
     };
-    let mut out = vec![0.0f32; oh * ow * c];
+    let mut out = bufs.take(oh * ow * c);
     for_rows(&mut out, ow * c, threads, &k);
     out
 }
@@ -579,10 +620,15 @@ impl Rows for ResizeRows<'_> {
 
 /// ONNX DepthToSpace, `DCR` order: output channel `c` of sub-pixel `(i, j)` is
 /// input channel `(i * b + j) * (c_in / b^2) + c`.
-pub(crate) fn depth_to_space(x: &[f32], (h, w, c): (usize, usize, usize), b: usize) -> Vec<f32> {
+pub(crate) fn depth_to_space(
+    x: &[f32],
+    (h, w, c): (usize, usize, usize),
+    b: usize,
+    bufs: &mut Buffers,
+) -> Vec<f32> {
     let oc = c / (b * b);
     let (oh, ow) = (h * b, w * b);
-    let mut out = vec![0.0f32; oh * ow * oc];
+    let mut out = bufs.take(oh * ow * oc);
     for y in 0..h {
         for xx in 0..w {
             let src = &x[(y * w + xx) * c..][..c];

@@ -34,6 +34,15 @@ fn reference_conv(g: &ConvGeom, group: usize, x: &[f32], w: &[f32], b: &[f32]) -
     out
 }
 
+/// Recycled buffers full of NaN: a kernel that leaves any output unwritten fails.
+fn poisoned() -> Buffers {
+    let mut b = Buffers::default();
+    for _ in 0..3 {
+        b.give(vec![f32::NAN; 1 << 16]);
+    }
+    b
+}
+
 fn values(n: usize, seed: u32) -> Vec<f32> {
     let mut s = seed.wrapping_mul(2654435761).max(1);
     (0..n)
@@ -136,7 +145,7 @@ fn every_conv_path_matches_the_direct_convolution() {
                 bias: b.clone(),
                 clamp: None,
             };
-            assert_close(&direct.forward(&x, 1), &want);
+            assert_close(&direct.forward(&x, 1, &mut poisoned()), &want);
         }
         let conv = Conv {
             geom: g,
@@ -146,7 +155,7 @@ fn every_conv_path_matches_the_direct_convolution() {
             clamp: None,
         };
         for threads in [1, 2] {
-            assert_close(&conv.forward(&x, threads), &want);
+            assert_close(&conv.forward(&x, threads, &mut poisoned()), &want);
         }
     }
 }
@@ -156,7 +165,7 @@ fn resize_pool_pad_and_depth_to_space_follow_onnx() {
     // 2x2 -> 4x4 half_pixel: the first output row / column clamps to the edge,
     // the second is a quarter of the way.
     let x = [0.0, 1.0, 2.0, 3.0];
-    let y = resize_bilinear(&x, (2, 2, 1), (4, 4), 1);
+    let y = resize_bilinear(&x, (2, 2, 1), (4, 4), 1, &mut poisoned());
     assert_close(&y[..4], &[0.0, 0.25, 0.75, 1.0]);
     assert_close(&y[4..8], &[0.5, 0.75, 1.25, 1.5]);
     let p = max_pool(
@@ -165,9 +174,18 @@ fn resize_pool_pad_and_depth_to_space_follow_onnx() {
         2,
         2,
         1,
+        &mut poisoned(),
     );
     assert_eq!(p, vec![5.0, 4.0]);
-    let q = pad(&[1.0, 2.0], (1, 1, 2), [1, 0, 1], [0, 1, 0], 0.0, 1);
+    let q = pad(
+        &[1.0, 2.0],
+        (1, 1, 2),
+        [1, 0, 1],
+        [0, 1, 0],
+        0.0,
+        1,
+        &mut poisoned(),
+    );
     // 2 x 2 pixels of 3 channels: a new leading channel, a column on the left,
     // a row below.
     assert_eq!(
@@ -175,7 +193,12 @@ fn resize_pool_pad_and_depth_to_space_follow_onnx() {
         vec![0.0, 0.0, 0.0, 0.0, 1.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     );
     // One pixel of 8 channels (2 output channels x 2x2 sub-pixels).
-    let d = depth_to_space(&[0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0], (1, 1, 8), 2);
+    let d = depth_to_space(
+        &[0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0],
+        (1, 1, 8),
+        2,
+        &mut poisoned(),
+    );
     assert_eq!(d, vec![0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]);
     let mut a = vec![-3.0, 2.0, 9.0];
     add_into(
