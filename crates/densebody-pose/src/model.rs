@@ -48,6 +48,15 @@ fn pool() -> Option<Arc<rayon::ThreadPool>> {
     .clone()
 }
 
+/// Runs `f` on the pose models' pool (where its parallel iterators then run),
+/// unless there is none or the caller is already a rayon worker (then here).
+pub(crate) fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    match pool() {
+        Some(p) if rayon::current_thread_index().is_none() => p.install(f),
+        _ => f(),
+    }
+}
+
 /// One compiled model with a fixed NHWC `[1, side, side, 3]` input.
 pub(crate) struct Net {
     path: PathBuf,

@@ -26,6 +26,7 @@ use crate::pose::MIN_POSE_SCORE;
 use crate::roi::{normalize_radians, Roi};
 use crate::{Person, PoseError, PoseModel, NUM_LANDMARKS};
 use image::RgbImage;
+use rayon::prelude::*;
 use std::time::Instant;
 
 /// How [`PoseModel::people_with`] searches a photo.
@@ -478,9 +479,32 @@ impl PoseModel {
             landmark_ms: 0.0,
         };
         let t = Instant::now();
-        let (regressors, logits) = self.detector_outputs(photo)?;
+        let tiles = if opts.tiles {
+            windows(w, h, opts.max_windows)
+        } else {
+            Vec::new()
+        };
+        // The whole photo and every window side by side on the pose models' pool,
+        // each run on one thread: runs this small gain more from that than from
+        // splitting each op over the threads.
+        let ((regressors, logits), in_tiles) = if tiles.is_empty() {
+            (self.detector_outputs(photo)?, Vec::new())
+        } else {
+            let (whole, found) = crate::model::in_pool(|| {
+                rayon::join(
+                    || self.detector_outputs(photo),
+                    || {
+                        tiles
+                            .par_iter()
+                            .map(|win| self.detect_in(photo, *win, min_support_score))
+                            .collect::<Result<Vec<_>, _>>()
+                    },
+                )
+            });
+            (whole?, found?)
+        };
         let mut whole = decode_detections_above(&regressors, &logits, w, h, MIN_SCORE)?;
-        s.detector_runs = 1;
+        s.detector_runs = 1 + tiles.len();
         s.detector_ms += ms_since(t);
 
         // Stage 1: the whole photo, MediaPipe's way, strongest first.
@@ -518,18 +542,15 @@ impl PoseModel {
             // Stage 2: windows. Index 0 is the whole photo (at the lower
             // threshold: its candidates under 0.5 count too).
             let t = Instant::now();
-            s.windows = windows(w, h, opts.max_windows);
+            s.windows = tiles;
             let mut dets: Vec<(usize, Detection)> =
                 decode_detections_above(&regressors, &logits, w, h, min_support_score)?
                     .into_iter()
                     .map(|d| (0, d))
                     .collect();
-            for (i, win) in s.windows.iter().enumerate() {
-                for d in self.detect_in(photo, *win, min_support_score)? {
-                    dets.push((i + 1, d));
-                }
+            for (i, found) in in_tiles.into_iter().enumerate() {
+                dets.extend(found.into_iter().map(|d| (i + 1, d)));
             }
-            s.detector_runs += s.windows.len();
             s.detector_ms += ms_since(t);
 
             for group in group_regions(&dets) {
