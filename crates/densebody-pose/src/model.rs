@@ -48,12 +48,16 @@ fn pool() -> Option<Arc<rayon::ThreadPool>> {
     .clone()
 }
 
-/// Runs `f` on the pose models' pool (where its parallel iterators then run),
-/// unless there is none or the caller is already a rayon worker (then here).
-pub(crate) fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+/// `f` over `items`, in order: side by side on the pose models' pool (each call
+/// then runs its models on one thread), or one after the other here when there is
+/// no pool (one pose thread) or the caller is already a rayon worker.
+pub(crate) fn map_on_pool<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    use rayon::prelude::*;
     match pool() {
-        Some(p) if rayon::current_thread_index().is_none() => p.install(f),
-        _ => f(),
+        Some(p) if rayon::current_thread_index().is_none() => {
+            p.install(|| items.par_iter().map(&f).collect())
+        }
+        _ => items.iter().map(f).collect(),
     }
 }
 

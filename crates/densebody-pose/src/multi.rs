@@ -26,7 +26,6 @@ use crate::pose::MIN_POSE_SCORE;
 use crate::roi::{normalize_radians, Roi};
 use crate::{Person, PoseError, PoseModel, NUM_LANDMARKS};
 use image::RgbImage;
-use rayon::prelude::*;
 use std::time::Instant;
 
 /// How [`PoseModel::people_with`] searches a photo.
@@ -490,18 +489,25 @@ impl PoseModel {
         let ((regressors, logits), in_tiles) = if tiles.is_empty() {
             (self.detector_outputs(photo)?, Vec::new())
         } else {
-            let (whole, found) = crate::model::in_pool(|| {
-                rayon::join(
-                    || self.detector_outputs(photo),
-                    || {
-                        tiles
-                            .par_iter()
-                            .map(|win| self.detect_in(photo, *win, min_support_score))
-                            .collect::<Result<Vec<_>, _>>()
-                    },
-                )
-            });
-            (whole?, found?)
+            // Job 0 is the whole photo, job i the window i - 1.
+            let jobs: Vec<Option<Window>> = std::iter::once(None)
+                .chain(tiles.iter().copied().map(Some))
+                .collect();
+            let mut runs = crate::model::map_on_pool(&jobs, |job| match job {
+                None => DetectorRun::Whole(self.detector_outputs(photo)),
+                Some(win) => DetectorRun::Window(self.detect_in(photo, *win, min_support_score)),
+            })
+            .into_iter();
+            let Some(DetectorRun::Whole(whole)) = runs.next() else {
+                unreachable!("job 0 is the whole photo")
+            };
+            let mut found = Vec::with_capacity(tiles.len());
+            for run in runs {
+                if let DetectorRun::Window(d) = run {
+                    found.push(d?);
+                }
+            }
+            (whole?, found)
         };
         let mut whole = decode_detections_above(&regressors, &logits, w, h, MIN_SCORE)?;
         s.detector_runs = 1 + tiles.len();
@@ -637,3 +643,10 @@ impl PoseModel {
 #[cfg(test)]
 #[path = "multi_tests.rs"]
 mod tests;
+
+/// One detector run of the search: the whole photo's raw outputs, or a window's
+/// detections.
+enum DetectorRun {
+    Whole(Result<(Vec<f32>, Vec<f32>), PoseError>),
+    Window(Result<Vec<Detection>, PoseError>),
+}
