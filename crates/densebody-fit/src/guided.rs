@@ -583,16 +583,17 @@ pub fn fit_guided(
     let mut res = result::finish(fm, &st, stats)?;
     let lm = reg.apply(&res.vertices_input);
     let ob = &hyps[win.0];
-    let mut d2: Vec<(f64, f64)> = (0..NUM_LANDMARKS)
-        .filter(|&l| ob.conf[l] > 0.0)
+    // Per landmark, the 2D distance of the seen ones.
+    let errors: Vec<Option<f64>> = (0..NUM_LANDMARKS)
         .map(|l| {
-            let e = ((lm[l][0] - ob.p2[l][0]) as f64).hypot((lm[l][1] - ob.p2[l][1]) as f64);
-            (e, ob.conf[l] as f64)
+            (ob.conf[l] > 0.0)
+                .then(|| ((lm[l][0] - ob.p2[l][0]) as f64).hypot((lm[l][1] - ob.p2[l][1]) as f64))
         })
         .collect();
-    let reprojection: Vec<Option<f32>> = (0..NUM_LANDMARKS)
-        .map(|l| (ob.conf[l] > 0.0).then(|| (lm[l][0] - ob.p2[l][0]).hypot(lm[l][1] - ob.p2[l][1])))
+    let mut d2: Vec<(f64, f64)> = (errors.iter().enumerate())
+        .filter_map(|(l, e)| e.map(|e| (e, ob.conf[l] as f64)))
         .collect();
+    let reprojection: Vec<Option<f32>> = errors.iter().map(|e| e.map(|e| e as f32)).collect();
     let reproj = if d2.is_empty() {
         f32::NAN
     } else {

@@ -637,7 +637,7 @@ impl Pipeline {
                         n as f64 / errors.len() as f64
                     };
                     let pck = (!errors.is_empty() && h > 0.0).then(|| [share(0.05), share(0.1)]);
-                    (g.fit, Some((px, pck)))
+                    (g.fit, Some(px), pck)
                 })
             }
             _ => densebody_fit::fit_vertices_prepared(
@@ -646,10 +646,10 @@ impl Pipeline {
                 None,
                 &densebody_fit::FitOptions::default(),
             )
-            .map(|f| (f, None)),
+            .map(|f| (f, None, None)),
         };
         times.fit_ms = ms_since(t);
-        let (fit, reprojection) = match fitted {
+        let (fit, reprojection_px, landmark_pck) = match fitted {
             Ok(f) => f,
             // The targets are finite (checked above), so an input the fitter refuses
             // (e.g. a mirror image) means the prediction is no body at all.
@@ -679,10 +679,6 @@ impl Pipeline {
             });
         }
         let mut warnings = Vec::new();
-        let (reprojection_px, landmark_pck) = match reprojection {
-            Some((px, pck)) => (Some(px), pck),
-            None => (None, None),
-        };
         if let (Some(px), Some(p)) = (reprojection_px, person) {
             // With the pose model the landmarks are the evidence; the dense
             // residual measures the distance to the network's map, which the

@@ -48,17 +48,31 @@ fn pool() -> Option<Arc<rayon::ThreadPool>> {
     .clone()
 }
 
-/// `f` over `items`, in order: side by side on the pose models' pool (each call
-/// then runs its models on one thread), or one after the other here when there is
-/// no pool (one pose thread) or the caller is already a rayon worker.
-pub(crate) fn map_on_pool<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    use rayon::prelude::*;
+/// Runs `f(threads)` on the pose models' pool with its thread count, or here with
+/// 1 when there is no pool (one pose thread) or the caller is already a rayon
+/// worker: the caller then has the cores, and entering the pool would make it
+/// steal its own caller's jobs while it waits.
+fn on_pool<R: Send>(f: impl FnOnce(usize) -> R + Send) -> R {
     match pool() {
         Some(p) if rayon::current_thread_index().is_none() => {
-            p.install(|| items.par_iter().map(&f).collect())
+            let n = p.current_num_threads();
+            p.install(|| f(n))
         }
-        _ => items.iter().map(f).collect(),
+        _ => f(1),
     }
+}
+
+/// `f` over `items`, in order: side by side on the pose models' pool (each call
+/// then runs its models on one thread), or one after the other (see [`on_pool`]).
+pub(crate) fn map_on_pool<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    use rayon::prelude::*;
+    on_pool(|threads| {
+        if threads > 1 {
+            items.par_iter().map(&f).collect()
+        } else {
+            items.iter().map(&f).collect()
+        }
+    })
 }
 
 /// One compiled model with a fixed NHWC `[1, side, side, 3]` input.
@@ -137,18 +151,11 @@ impl Net {
     /// Runs on one NHWC image (`side * side * 3` floats); returns the requested
     /// outputs in the order given to `load`.
     pub(crate) fn run(&self, input: Vec<f32>) -> Result<Vec<Vec<f32>>, PoseError> {
-        // On a rayon worker (a caller's parallel loop) the caller already has the
-        // cores: run on this thread.
-        let results = match pool() {
-            Some(p) if rayon::current_thread_index().is_none() => {
-                let n = p.current_num_threads();
-                p.install(|| self.graph.run(&input, n))
+        let results = on_pool(|threads| self.graph.run(&input, threads)).map_err(|message| {
+            PoseError::Inference {
+                path: self.path.clone(),
+                message,
             }
-            _ => self.graph.run(&input, 1),
-        }
-        .map_err(|message| PoseError::Inference {
-            path: self.path.clone(),
-            message,
         })?;
         let mut results: Vec<Option<Vec<f32>>> = results.into_iter().map(Some).collect();
         let mut out = Vec::with_capacity(self.picks.len());

@@ -194,15 +194,6 @@ impl Synthesizer {
         ws.cam_verts.clear();
         ws.cam_verts
             .extend(posed.vertices.iter().map(|&v| camera.to_camera(v)));
-        ws.screen.clear();
-        ws.screen.extend(ws.cam_verts.iter().map(|&p| {
-            let q = camera.project(p);
-            ScreenVertex {
-                x: q[0],
-                y: q[1],
-                inv_z: 1.0 / p[2],
-            }
-        }));
         let (image, background, occluders, degradations) = if cfg.render_image {
             self.render_image(key, &posed.vertices, &camera, ws)?
         } else {
@@ -248,9 +239,9 @@ impl Synthesizer {
         })
     }
 
-    /// The photo-like image of a posed sample (`ws.screen` / `ws.cam_verts`
-    /// already projected): visibility, shading, background, occluders,
-    /// degradations. Returns (image, background name, occluders, degradations).
+    /// The photo-like image of a posed sample (`ws.cam_verts` already in the
+    /// camera frame): screen projection, visibility, shading, background,
+    /// occluders, degradations. Returns (image, background name, occluders, degradations).
     fn render_image(
         &self,
         key: SampleKey,
@@ -261,6 +252,15 @@ impl Synthesizer {
         let model = &*self.model;
         let cfg = &self.config;
         let res = cfg.resolution;
+        ws.screen.clear();
+        ws.screen.extend(ws.cam_verts.iter().map(|&p| {
+            let q = camera.project(p);
+            ScreenVertex {
+                x: q[0],
+                y: q[1],
+                inv_z: 1.0 / p[2],
+            }
+        }));
         let vis = ws.vis.get_or_insert_with(|| VisBuffer::new(res, res));
         vis.reset(res, res);
         vis.draw(&ws.screen, &model.faces, true);

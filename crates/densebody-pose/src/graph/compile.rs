@@ -281,7 +281,6 @@ fn finish(mut shapes: Vec<Shape>, steps: Vec<Step>, outputs: Vec<usize>, input: 
     Graph {
         steps,
         shapes,
-        input: 0,
         input_len: input.iter().product(),
         outputs,
         dead_after,
@@ -368,18 +367,10 @@ mod tests {
     /// or fail with an error, and what compiles runs without a panic.
     #[test]
     fn damaged_models_fail_cleanly() {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../assets/pose")
-            .join(crate::DETECTOR_FILE);
-        let Ok(good) = std::fs::read(&path) else {
-            assert!(
-                !std::env::var("CI").is_ok_and(|v| v == "true"),
-                "CI=true but {} is missing",
-                path.display()
-            );
-            eprintln!("skipping: {} not found", path.display());
+        let Some(path) = crate::graph::tract_check::model(crate::DETECTOR_FILE) else {
             return;
         };
+        let good = std::fs::read(&path).expect("read the detector");
         let side = crate::DETECTOR_INPUT;
         let input = vec![0.25f32; side * side * 3];
         let mut state = 0x9e37_79b9_7f4a_7c15u64;

@@ -103,8 +103,8 @@ struct Step {
 #[derive(Clone, Debug)]
 pub(crate) struct Graph {
     steps: Vec<Step>,
+    /// Value 0 is the graph input.
     shapes: Vec<Shape>,
-    input: usize,
     input_len: usize,
     /// Graph outputs: value, ONNX dimensions.
     outputs: Vec<(usize, Vec<usize>)>,
@@ -133,7 +133,7 @@ impl Graph {
         }
         let mut vals: Vec<Option<Vec<f32>>> = vec![None; self.shapes.len()];
         let mut bufs = Buffers::default();
-        vals[self.input] = Some(input.to_vec());
+        vals[0] = Some(input.to_vec());
         for (i, step) in self.steps.iter().enumerate() {
             let out = self.eval(step, &mut vals, &self.dead_after[i], threads, &mut bufs)?;
             vals[step.output] = Some(out);
@@ -143,12 +143,17 @@ impl Graph {
                 }
             }
         }
-        self.outputs
-            .iter()
-            .map(|(v, _)| {
-                vals[*v]
-                    .clone()
-                    .ok_or_else(|| format!("output value {v} was never computed"))
+        // Moved out, except where the file lists one value as several outputs.
+        (0..self.outputs.len())
+            .map(|i| {
+                let v = self.outputs[i].0;
+                let again = self.outputs[i + 1..].iter().any(|(o, _)| *o == v);
+                let value = if again {
+                    vals[v].clone()
+                } else {
+                    vals[v].take()
+                };
+                value.ok_or_else(|| format!("output value {v} was never computed"))
             })
             .collect()
     }

@@ -202,7 +202,9 @@ impl Conv {
             out,
             threads,
         );
-        self.clamp_all(out, threads);
+        if let Some(c) = self.clamp {
+            clamp_into(out, c, self.geom.ow * self.geom.cout, threads);
+        }
     }
 
     pub(crate) fn forward(&self, x: &[f32], threads: usize, bufs: &mut Buffers) -> Vec<f32> {
@@ -237,12 +239,6 @@ impl Conv {
             }
         }
         out
-    }
-
-    fn clamp_all(&self, out: &mut [f32], threads: usize) {
-        if let Some(c) = self.clamp {
-            clamp_into(out, c, self.geom.ow * self.geom.cout, threads);
-        }
     }
 }
 

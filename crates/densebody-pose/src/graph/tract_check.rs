@@ -6,7 +6,9 @@ use super::compile;
 use std::path::{Path, PathBuf};
 use tract_onnx::prelude::*;
 
-fn model(name: &str) -> Option<PathBuf> {
+/// The shipped model file `name`, or None (skip) where it is absent, except under
+/// CI=true, where its absence fails the test.
+pub(super) fn model(name: &str) -> Option<PathBuf> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../assets/pose")
         .join(name);
