@@ -110,7 +110,7 @@ def conv_macs(net, res, batch=1):
     net.eval()
     try:
         with torch.inference_mode():
-            net(torch.zeros(batch, 3, res, res))
+            net(torch.zeros(batch, net.encoder.conv1.in_channels, res, res))
     finally:
         for h in hooks:
             h.remove()

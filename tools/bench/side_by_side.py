@@ -5,7 +5,9 @@ same machine load. Prints min / median per framework and the ratios.
 
 usage: python3 tools/bench/side_by_side.py [--torch-python PY] [--densebody BIN]
            [--reps N] [--train-reps N] [--skip-train] [--onnx [--onnx-res 128,256]] [--json OUT]
-           [--threads N] [--cases infer,train128,...]
+           [--threads N] [--cases infer,train128,...] [--weights W]
+--weights W: both frameworks load W (its input channels) for the inference cases;
+the training cases keep the freshly initialised RGB network.
 --threads N runs both frameworks with N threads (RAYON_NUM_THREADS for ours,
 torch_reference.py --threads N for torch and ONNX Runtime); the default is the
 reference's 2.
@@ -42,8 +44,13 @@ def results(cmd, env=None):
 THREADS = None
 
 
+WEIGHTS = None
+
+
 def ours(binary, mode, res, batch, reps):
     cmd = [binary, "bench", "net", "--resolution", str(res), "--batch", str(batch), "--reps", str(reps), "--json"]
+    if WEIGHTS and mode != "train":
+        cmd += ["--weights", WEIGHTS]
     if mode == "train":
         cmd.append("--train")
     env = None
@@ -58,6 +65,8 @@ def torch(py, mode, res, batch, reps, variant="default"):
     cmd = [py, TORCH_REF, m, "--variant", variant, "--batch", str(batch), "--res", str(res), "--reps", str(reps)]
     if THREADS:
         cmd += ["--threads", str(THREADS)]
+    if WEIGHTS and mode != "train":
+        cmd += ["--weights", WEIGHTS]
     d = results(cmd)[0]
     return dict(min=d["min"], median=d["median"], load=d["load_before"])
 
@@ -74,11 +83,14 @@ def main():
     ap.add_argument("--onnx-res", default="256", help="resolutions of the ONNX Runtime comparison, comma separated (the shipped weights are 128)")
     ap.add_argument("--json", help="also write all figures to this file")
     ap.add_argument("--threads", type=int, help="threads for both frameworks (default: the reference's 2)")
+    ap.add_argument("--weights", help="densebody .safetensors both frameworks load for the inference cases "
+                    "(e.g. the shipped assets/weights/densebody_default.safetensors: 21 input channels)")
     ap.add_argument("--cases", default="infer,infer-cl,infer8,train128,train256",
                     help="comma-separated subset of infer,infer-cl,infer8,train128,train256")
     a = ap.parse_args()
-    global THREADS
+    global THREADS, WEIGHTS
     THREADS = a.threads
+    WEIGHTS = a.weights
     for f in (a.densebody, TORCH_REF, a.torch_python):
         if not os.path.exists(f):
             sys.exit(f"missing {f}")

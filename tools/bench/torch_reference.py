@@ -42,11 +42,23 @@ import densebody_torch as dbt  # noqa: E402
 DEFAULT_THREADS = 2
 
 
+# InputKind::channels() by metadata `input_kind`.
+INPUT_CHANNELS = {"rgb": 3, "rgb+pose": 21, "pose": 18}
+
+
 def _net(a, train):
     torch.manual_seed(0)
-    net = dbt.DenseBody()
+    a.channels = 3
     if getattr(a, "weights", None):
+        _, meta = dbt.read_safetensors(a.weights)
+        kind = meta.get("input_kind", "rgb")
+        if kind not in INPUT_CHANNELS:
+            sys.exit(f"{a.weights}: unknown input_kind {kind!r}")
+        a.channels = INPUT_CHANNELS[kind]
+        net = dbt.DenseBody(upsample=meta.get("upsample", "nearest"), in_channels=a.channels)
         dbt.load_weights(net, a.weights)
+    else:
+        net = dbt.DenseBody()
     net.train(train)
     if a.variant == "cl":
         net = net.to(memory_format=torch.channels_last)
@@ -55,7 +67,7 @@ def _net(a, train):
 
 def _input(a, seed=1):
     g = torch.Generator().manual_seed(seed)
-    x = torch.rand(a.batch, 3, a.res, a.res, generator=g)
+    x = torch.rand(a.batch, getattr(a, "channels", 3), a.res, a.res, generator=g)
     if a.variant == "cl":
         x = x.contiguous(memory_format=torch.channels_last)
     return x

@@ -2,6 +2,7 @@
 //! fused into the GEMM epilogue, activations in a few reused ping-pong buffers.
 
 use crate::kernels::conv::{self, ConvGeom, Epilogue, Workspace};
+use crate::kernels::direct_conv::{self, PackedWeights};
 use crate::kernels::{pool, upconv, upsample};
 use crate::layers::{BatchNorm2d, Conv2d, UpsampleMode};
 use crate::net::DenseBodyNet;
@@ -22,27 +23,42 @@ struct FConv {
     relu: bool,
     /// Phase weights when this is a nearest-x2 3x3 conv (`kernels::upconv`).
     wc: Option<Vec<f32>>,
+    /// Panel-packed weights when the direct kernel runs this layer.
+    direct: Option<PackedWeights>,
 }
 
 impl FConv {
     fn new(c: &Conv2d, bn: Option<&BatchNorm2d>, relu: bool) -> Self {
-        let mut w = c.weight.data.clone();
         let mut b = c
             .bias
             .as_ref()
             .map(|b| b.data.clone())
             .unwrap_or_else(|| vec![0.0; c.cout]);
-        if let Some(bn) = bn {
-            let (scale, shift) = bn.fold();
-            for row in w.chunks_exact_mut(c.cout) {
-                row.iter_mut().zip(&scale).for_each(|(v, s)| *v *= s);
-            }
+        let fold = bn.map(|bn| bn.fold());
+        if let Some((scale, shift)) = &fold {
             for o in 0..c.cout {
                 b[o] = b[o] * scale[o] + shift[o];
             }
         }
         let upconv = conv::ConvGeom::new(1, 1, 1, c.cin, c.cout, c.k, c.stride, c.pad, c.up)
             .is_some_and(|g| upconv::applies(&g));
+        // The direct kernel applies the BN scale to the sums, so that weights stored
+        // in f16 stay exact (`kernels::direct_conv`).
+        let direct = (!upconv && direct_conv::applies(c.cin, c.cout, c.up))
+            .then(|| {
+                let scale = fold.as_ref().map(|f| f.0.as_slice());
+                PackedWeights::new(&c.weight.data, c.k, c.cin, c.cout, scale)
+            })
+            .flatten();
+        let mut w = Vec::new();
+        if direct.is_none() {
+            w = c.weight.data.clone();
+            if let Some((scale, _)) = &fold {
+                for row in w.chunks_exact_mut(c.cout) {
+                    row.iter_mut().zip(scale).for_each(|(v, s)| *v *= s);
+                }
+            }
+        }
         let wc = upconv.then(|| {
             let mut wc = Vec::new();
             upconv::combine_weights(&w, c.cin, c.cout, &mut wc);
@@ -53,6 +69,7 @@ impl FConv {
         });
         FConv {
             wc,
+            direct,
             cin: c.cin,
             cout: c.cout,
             k: c.k,
@@ -96,10 +113,11 @@ impl FConv {
             residual: residual.map(|r| r.data.as_slice()),
             relu: self.relu,
         };
-        match &self.wc {
-            Some(wc) if upconv::applies(&g) => {
+        match (&self.wc, &self.direct) {
+            (Some(wc), _) if upconv::applies(&g) => {
                 upconv::forward(&g, &x.data, wc, &ep, &mut out.data, ws)
             }
+            (_, Some(p)) => direct_conv::forward(&g, &x.data, p, &ep, &mut out.data, ws),
             _ => conv::conv_forward(&g, &x.data, &self.w, &ep, &mut out.data, ws),
         }
         Ok(())
@@ -163,6 +181,13 @@ impl InferNet {
 
     /// Runs the network on an N x H x W x 3 batch.
     pub fn run(&self, x: &Tensor) -> Result<Tensor, NetError> {
+        // The whole pass on one pool worker: each layer then splits its work from
+        // inside the pool instead of being handed in from outside and waited for
+        // (about 20 hand-offs and wake-ups per pass).
+        rayon::scope(|_| self.run_here(x))
+    }
+
+    fn run_here(&self, x: &Tensor) -> Result<Tensor, NetError> {
         let mut guard = self.bufs.lock().unwrap_or_else(|e| e.into_inner());
         let Bufs { ws, a, b, c, d } = &mut *guard;
         self.stem.run(x, a, None, ws)?;

@@ -412,7 +412,8 @@ fn adam_reduces_a_regression_loss() {
 }
 
 /// The shipped default weights through the folded fast path (every kernel the
-/// product runs: upconv decoder, direct head) agree with the f64 candle reference.
+/// product runs: the direct encoder convs, with f16 panels for the deep layers on
+/// AVX-512 machines, upconv decoder, direct head) agree with the f64 candle reference.
 #[test]
 fn shipped_weights_infer_like_the_reference() {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -55,6 +55,10 @@ struct NetArgs {
     /// execution order, with GFLOP/s of every conv.
     #[arg(long)]
     profile: bool,
+    /// Time these weights (their input channels) instead of a freshly initialised
+    /// network: the shipped f16 weights let the deep layers keep f16 panels.
+    #[arg(long)]
+    weights: Option<std::path::PathBuf>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -123,9 +127,9 @@ fn profile_table(recs: &[densebody_net::profile::Record], reps: usize, times: &[
 }
 
 /// Deterministic pseudo-random input in [-1, 1).
-fn input(n: usize, r: usize, seed: u64) -> Tensor {
+fn input(n: usize, r: usize, c: usize, seed: u64) -> Tensor {
     let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    let data = (0..n * r * r * 3)
+    let data = (0..n * r * r * c)
         .map(|_| {
             s ^= s << 13;
             s ^= s >> 7;
@@ -137,7 +141,7 @@ fn input(n: usize, r: usize, seed: u64) -> Tensor {
         n,
         h: r,
         w: r,
-        c: 3,
+        c,
         data,
     }
 }
@@ -187,14 +191,17 @@ fn bench_net(a: NetArgs) -> anyhow::Result<()> {
     );
     for &n in &a.batch {
         reset_peak_rss();
-        let mut net = DenseBodyNet::new(
-            NetConfig {
-                resolution: r,
-                ..Default::default()
-            },
-            0,
-        )?;
-        let x = input(n, r, 1);
+        let mut net = match &a.weights {
+            Some(p) => DenseBodyNet::load(p)?,
+            None => DenseBodyNet::new(
+                NetConfig {
+                    resolution: r,
+                    ..Default::default()
+                },
+                0,
+            )?,
+        };
+        let x = input(n, r, net.cfg.input.channels(), 1);
         let macs_per_image = if a.train {
             net.train_macs(r, r)
         } else {
@@ -205,7 +212,7 @@ fn bench_net(a: NetArgs) -> anyhow::Result<()> {
         let mut times = Vec::with_capacity(a.reps);
         let _ = densebody_net::profile::take();
         if a.train {
-            let target = input(n, r, 2);
+            let target = input(n, r, 3, 2);
             let mut adam = Adam::new(1e-4);
             let mut grad = Tensor::zeros(n, r, r, 3);
             for i in 0..a.warmup + a.reps {

@@ -5,6 +5,7 @@
 pub mod avx512_gemm;
 pub mod bn;
 pub mod conv;
+pub mod direct_conv;
 pub mod few_channel_conv;
 pub mod gemm;
 pub mod par;
