@@ -43,15 +43,21 @@ impl FConv {
         let upconv = conv::ConvGeom::new(1, 1, 1, c.cin, c.cout, c.k, c.stride, c.pad, c.up)
             .is_some_and(|g| upconv::applies(&g));
         // The direct kernel applies the BN scale to the sums, so that weights stored
-        // in f16 stay exact (`kernels::direct_conv`).
-        let direct = (!upconv && direct_conv::applies(c.cin, c.cout, c.up))
-            .then(|| {
-                let scale = fold.as_ref().map(|f| f.0.as_slice());
-                PackedWeights::new(&c.weight.data, c.k, c.cin, c.cout, scale)
-            })
-            .flatten();
+        // in f16 stay exact (`kernels::direct_conv`). An upsampling layer whose
+        // weights stream from memory also keeps them for small maps (`run`).
+        let kd = c.k * c.k * c.cin;
+        let direct = (if upconv {
+            direct_conv::applies(c.cin, c.cout, 1) && direct_conv::streams_weights(kd, c.cout)
+        } else {
+            direct_conv::applies(c.cin, c.cout, c.up)
+        })
+        .then(|| {
+            let scale = fold.as_ref().map(|f| f.0.as_slice());
+            PackedWeights::new(&c.weight.data, c.k, c.cin, c.cout, scale)
+        })
+        .flatten();
         let mut w = Vec::new();
-        if direct.is_none() {
+        if direct.is_none() || upconv {
             w = c.weight.data.clone();
             if let Some((scale, _)) = &fold {
                 for row in w.chunks_exact_mut(c.cout) {
@@ -114,6 +120,18 @@ impl FConv {
             relu: self.relu,
         };
         match (&self.wc, &self.direct) {
+            // Maps of <= 4x4: the phase weights (16/9 as many as the 3x3 ones) are
+            // read for 25 or fewer windows; upsampled, the direct kernel reads only
+            // the 3x3 weights (f16 where exact) for 64 pixels.
+            (Some(_), Some(p)) if g.up == 2 && g.h * g.w <= 16 => {
+                let (h, w) = (2 * x.h, 2 * x.w);
+                let mut up = std::mem::take(&mut ws.upsampled);
+                up.resize(x.n * h * w * x.c, 0.0);
+                upsample::nearest_forward(&x.data, x.n, x.h, x.w, x.c, 2, &mut up);
+                let gu = ConvGeom { h, w, up: 1, ..g };
+                direct_conv::forward(&gu, &up, p, &ep, &mut out.data, ws);
+                ws.upsampled = up;
+            }
             (Some(wc), _) if upconv::applies(&g) => {
                 upconv::forward(&g, &x.data, wc, &ep, &mut out.data, ws)
             }

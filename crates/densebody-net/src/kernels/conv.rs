@@ -105,6 +105,8 @@ pub struct Workspace {
     pub(crate) wc: Vec<f32>,
     /// Phase-weight gradient of an upsampling conv.
     pub(crate) wc_grad: Vec<f32>,
+    /// An upsampled input, where a small map's upsampling conv runs direct.
+    pub(crate) upsampled: Vec<f32>,
 }
 
 impl Default for Workspace {
@@ -119,6 +121,7 @@ impl Workspace {
             bufs: (0..threads()).map(|_| ThreadBufs::default()).collect(),
             wc: Vec::new(),
             wc_grad: Vec::new(),
+            upsampled: Vec::new(),
         }
     }
     /// Bytes currently held.
@@ -127,7 +130,7 @@ impl Workspace {
             .iter()
             .map(|b| 4 * (b.a.capacity() + b.d.capacity() + b.gw.capacity() + b.z.capacity()))
             .sum::<usize>()
-            + 4 * (self.wc.capacity() + self.wc_grad.capacity())
+            + 4 * (self.wc.capacity() + self.wc_grad.capacity() + self.upsampled.capacity())
     }
 }
 

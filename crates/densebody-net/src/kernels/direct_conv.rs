@@ -42,6 +42,12 @@ pub fn applies(cin: usize, cout: usize, up: usize) -> bool {
     available() && up == 1 && cin >= 16 && cout >= 32
 }
 
+/// Whether a layer's weights (`kd x cout` f32) are too many to stay cached from one
+/// pass to the next, so that reading them costs more than computing with them.
+pub fn streams_weights(kd: usize, cout: usize) -> bool {
+    4 * kd * cout >= F16_MIN_BYTES
+}
+
 /// HWIO weights (`K x Cout`) rearranged into panels of [`NR`] output channels: panel
 /// `p` holds rows `0..K` of columns `p*NR..(p+1)*NR`, zero past `Cout`.
 #[derive(Clone, Debug)]
@@ -74,7 +80,7 @@ impl PackedWeights {
         if w.len() != kd * cout || kd == 0 || cout == 0 || scale.is_some_and(|s| s.len() != cout) {
             return None;
         }
-        let big = 4 * w.len() >= F16_MIN_BYTES;
+        let big = streams_weights(kd, cout);
         let exact = |v: &f32| half::f16::from_f32(*v).to_f32() == *v;
         let panels = if big && w.iter().all(exact) {
             Panels::F16(pack(w, kd, cout, half::f16::from_f32))
