@@ -27,6 +27,8 @@ pub const NR: usize = 64;
 const MR: usize = 6;
 /// Bytes of one panel's tap block that should stay in L2.
 const BLOCK_BYTES: usize = 256 * 1024;
+/// How many panel rows ahead a sweep that streams its weights from memory prefetches.
+const PREFETCH_ROWS: usize = 128;
 /// Layers with more f32 weights than this stream them from memory on every pass;
 /// below it they stay cached and f16 conversion would only cost time.
 const F16_MIN_BYTES: usize = 2 << 20;
@@ -191,6 +193,7 @@ pub fn forward(
         residual: ep.residual.map(|r| r.as_ptr()),
         relu: ep.relu,
     };
+    let streams = streams_weights(w.kdim(), w.cout);
     run_units(&mut ws.bufs, &units, |_, u| {
         let len = w.kdim() * NR;
         let panel = match &w.panels {
@@ -207,7 +210,10 @@ pub fn forward(
                 // SAFETY: AVX-512F checked above; pixels pix0..pix0+mr and columns
                 // col0..col0+cols of y belong to this unit alone (units split tiles
                 // and panels); every read is inside x, the zero row or the panel.
-                unsafe { job.tile(pix0, mr, t0, t1, panel, yp, col0, cols) };
+                // The first tile of a block pulls it from memory, the others find it
+                // in L2.
+                let fetch = streams && tile == u.tile0;
+                unsafe { job.tile(pix0, mr, t0, t1, panel, yp, col0, cols, fetch) };
             }
         }
     });
@@ -254,6 +260,7 @@ impl Job<'_> {
         y: SyncPtr,
         col0: usize,
         cols: usize,
+        prefetch: bool,
     ) {
         use std::arch::x86_64::*;
         let g = self.g;
@@ -287,8 +294,14 @@ impl Job<'_> {
             // SAFETY: tap t's rows of the panel; cin values of each source row.
             acc = unsafe {
                 match panel {
-                    Weights::F32(p) => sweep(acc, &src, p.add(t * cin * NR), cin),
-                    Weights::F16(p) => sweep(acc, &src, p.add(t * cin * NR), cin),
+                    Weights::F32(p) if prefetch => {
+                        sweep::<_, true>(acc, &src, p.add(t * cin * NR), cin)
+                    }
+                    Weights::F32(p) => sweep::<_, false>(acc, &src, p.add(t * cin * NR), cin),
+                    Weights::F16(p) if prefetch => {
+                        sweep::<_, true>(acc, &src, p.add(t * cin * NR), cin)
+                    }
+                    Weights::F16(p) => sweep::<_, false>(acc, &src, p.add(t * cin * NR), cin),
                 }
             };
         }
@@ -358,7 +371,7 @@ impl Job<'_> {
 #[cfg(target_arch = "x86_64")]
 #[inline]
 #[target_feature(enable = "avx512f")]
-unsafe fn sweep<W: PanelValue>(
+unsafe fn sweep<W: PanelValue, const PREFETCH: bool>(
     mut acc: [[std::arch::x86_64::__m512; 4]; MR],
     src: &[*const f32; MR],
     mut w: *const W,
@@ -369,6 +382,16 @@ unsafe fn sweep<W: PanelValue>(
     for ci in 0..cin {
         // SAFETY: per the contract.
         unsafe {
+            // Weights stream from memory in the deep layers: ask for them early.
+            // (A prefetch past the panel's end is harmless: it never faults.)
+            if PREFETCH {
+                let ahead = w.wrapping_add(PREFETCH_ROWS * NR) as *const i8;
+                let mut line = 0;
+                while line < NR * std::mem::size_of::<W>() {
+                    _mm_prefetch::<_MM_HINT_T0>(ahead.wrapping_add(line));
+                    line += 64;
+                }
+            }
             let wv = [
                 W::load16(w),
                 W::load16(w.add(16)),
