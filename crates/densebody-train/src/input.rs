@@ -140,6 +140,29 @@ impl InputEncoder {
     }
 }
 
+/// The value a blanked RGB channel takes (mid grey, as the flat image of a
+/// geometry-only sample).
+pub const BLANK_RGB: f32 = 0.5;
+
+/// Blanks the RGB channels (the first three of each pixel) of a share `p` of the
+/// batch `x` (NHWC, one image per sample): which ones depends only on (seed, sample
+/// index), so a resumed run blanks the same samples.
+pub fn blank_rgb(x: &mut densebody_net::Tensor, samples: &[Sample], p: f32, seed: u64) {
+    use rand::Rng;
+    if p <= 0.0 || x.c < 3 {
+        return;
+    }
+    let per = x.h * x.w * x.c;
+    for (img, s) in x.data.chunks_exact_mut(per).zip(samples) {
+        let mix = (seed ^ 0xB1A2_C3D4_E5F6_0718) ^ s.meta.index.wrapping_mul(0xD1B5_4A32_D192_ED03);
+        if ChaCha8Rng::seed_from_u64(mix).random::<f32>() < p {
+            for px in img.chunks_exact_mut(x.c) {
+                px[..3].fill(BLANK_RGB);
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -189,6 +212,50 @@ mod tests {
         // Another seed draws other noise.
         let other = InputEncoder::new(InputKind::RgbPose, model, Some(&pose_dir()), 10).unwrap();
         assert_ne!(a, other.encode(&s).unwrap());
+    }
+
+    #[test]
+    fn rgb_dropout_blanks_a_share_of_samples_and_only_their_rgb() {
+        let model = Arc::new(densebody_body::default_model().unwrap());
+        let s = samples(&model, 40);
+        let enc = InputEncoder::new(InputKind::RgbPose, model, Some(&pose_dir()), 9).unwrap();
+        let c = InputKind::RgbPose.channels();
+        let encoded = enc.encode(&s).unwrap();
+        let batch = |p: f32, seed: u64| {
+            let mut x = densebody_net::Tensor::zeros(s.len(), 64, 64, c);
+            for (dst, src) in x.data.chunks_exact_mut(64 * 64 * c).zip(&encoded) {
+                dst.copy_from_slice(src);
+            }
+            blank_rgb(&mut x, &s, p, seed);
+            x
+        };
+        let blanked = |x: &densebody_net::Tensor| -> Vec<bool> {
+            x.data
+                .chunks_exact(64 * 64 * c)
+                .map(|img| img.chunks_exact(c).all(|px| px[..3] == [BLANK_RGB; 3]))
+                .collect()
+        };
+        assert_eq!(
+            batch(0.0, 1).data,
+            batch(0.0, 2).data,
+            "p = 0 changes nothing"
+        );
+        let x = batch(0.5, 1);
+        let b = blanked(&x);
+        let n = b.iter().filter(|&&v| v).count();
+        assert!((8..=32).contains(&n), "{n} of 40 blanked at p = 0.5");
+        for ((img, src), &was) in x.data.chunks_exact(64 * 64 * c).zip(&encoded).zip(&b) {
+            for (px, sp) in img.chunks_exact(c).zip(src.chunks_exact(c)) {
+                // The evidence channels always stay; RGB stays unless blanked.
+                assert_eq!(px[3..], sp[3..]);
+                if !was {
+                    assert_eq!(px[..3], sp[..3]);
+                }
+            }
+        }
+        // Deterministic per (seed, index); another seed picks other samples.
+        assert_eq!(blanked(&batch(0.5, 1)), b);
+        assert_ne!(blanked(&batch(0.5, 2)), b);
     }
 
     #[test]

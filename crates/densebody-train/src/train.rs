@@ -66,6 +66,10 @@ pub struct TrainOptions {
     /// Folder of the landmark regressor and noise model for conditioned inputs
     /// (None: the pose-model search).
     pub pose_dir: Option<PathBuf>,
+    /// Share of training samples whose RGB channels are blanked (`rgb+pose` only):
+    /// the network must then place the body from the pose evidence alone, which
+    /// looks alike on renders and photos. A resumed run keeps its checkpoint's.
+    pub rgb_dropout: f32,
 }
 
 impl TrainOptions {
@@ -79,6 +83,12 @@ impl TrainOptions {
             )));
         }
         self.schedule.validate().map_err(TrainError::Options)?;
+        if !(0.0..1.0).contains(&self.rgb_dropout) {
+            return Err(TrainError::Options(format!(
+                "RGB dropout {} must be in [0, 1)",
+                self.rgb_dropout
+            )));
+        }
         if self.resume.is_none() && (self.batch == 0 || self.steps == 0) {
             return Err(TrainError::Options(
                 "the batch size and the step count must be at least 1".into(),
@@ -235,6 +245,8 @@ struct Run<'o> {
     loss: MapLoss,
     /// The network's input encoding (with the evidence drawer of a conditioned one).
     input: InputEncoder,
+    /// Share of training samples seen without their RGB channels.
+    rgb_dropout: f32,
     monitor: Vec<Sample>,
     feed: Feed,
     ckpt: PathBuf,
@@ -274,6 +286,12 @@ impl<'o> Run<'o> {
             opts.pose_dir.as_deref(),
             state.seed,
         )?;
+        if recipe.rgb_dropout > 0.0 && net.cfg.input != InputKind::RgbPose {
+            return Err(TrainError::Options(format!(
+                "RGB dropout needs a network that sees RGB and the pose evidence (input rgb+pose), this one sees {}",
+                net.cfg.input.name()
+            )));
+        }
         let config = SynthConfig {
             resolution: r,
             map_resolution: r,
@@ -318,6 +336,7 @@ impl<'o> Run<'o> {
             mapper,
             loss,
             input,
+            rgb_dropout: recipe.rgb_dropout,
             monitor,
             feed,
             x: Tensor::default(),
@@ -337,6 +356,7 @@ impl<'o> Run<'o> {
             self.batch.push(self.feed.next_sample()?);
         }
         fill_batch(&self.batch, &self.input, &mut self.x, &mut self.target)?;
+        crate::input::blank_rgb(&mut self.x, &self.batch, self.rgb_dropout, self.state.seed);
         self.net.zero_grad();
         let y = self.net.forward_train(&self.x)?;
         self.grad.resize(y.n, y.h, y.w, y.c);
@@ -523,6 +543,7 @@ fn fresh(opts: &TrainOptions) -> Result<(DenseBodyNet, Adam, TrainState), TrainE
         "procedural_only": opts.procedural_only,
         "resolution": opts.resolution,
         "input": net.cfg.input.name(),
+        "rgb_dropout": opts.rgb_dropout,
     });
     let state = TrainState {
         step: 0,
@@ -543,6 +564,7 @@ struct Recipe {
     tv_lambda: f32,
     masks: MaskOptions,
     procedural_only: bool,
+    rgb_dropout: f32,
 }
 
 impl Recipe {
@@ -558,6 +580,8 @@ impl Recipe {
             procedural_only: r["procedural_only"]
                 .as_bool()
                 .unwrap_or(opts.procedural_only),
+            // A fresh run records it; checkpoints from before the option had none.
+            rgb_dropout: f32_or("rgb_dropout", 0.0),
         }
     }
 }

@@ -84,6 +84,10 @@ pub struct Args {
     /// Only procedural poses (no motion clips).
     #[arg(long)]
     pub procedural_only: bool,
+    /// Share of training samples whose RGB channels are blanked (input rgb+pose
+    /// only): the network learns to place the body from the pose evidence alone.
+    #[arg(long, default_value_t = 0.0, value_name = "P")]
+    pub rgb_dropout: f32,
     /// Write the output weights in f16 (half the size).
     #[arg(long)]
     pub half: bool,
@@ -178,6 +182,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         workers: args.workers,
         stop_after: args.stop_after,
         procedural_only: args.procedural_only,
+        rgb_dropout: args.rgb_dropout,
         half: args.half,
         init: args.init.clone(),
         input: args.input,
