@@ -135,7 +135,9 @@ impl FConv {
             (Some(wc), _) if upconv::applies(&g) => {
                 upconv::forward(&g, &x.data, wc, &ep, &mut out.data, ws)
             }
-            (_, Some(p)) => direct_conv::forward(&g, &x.data, p, &ep, &mut out.data, ws),
+            (_, Some(p)) if g.up == 1 => {
+                direct_conv::forward(&g, &x.data, p, &ep, &mut out.data, ws)
+            }
             _ => conv::conv_forward(&g, &x.data, &self.w, &ep, &mut out.data, ws),
         }
         Ok(())

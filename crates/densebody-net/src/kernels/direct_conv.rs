@@ -164,6 +164,9 @@ pub fn forward(
         assert_eq!(r.len(), y.len(), "direct conv residual");
     }
     let tiles = g.rows().div_ceil(MR);
+    if tiles == 0 {
+        return; // an empty batch
+    }
     let panels = w.panels();
     // Enough units for every worker (with spares for a descheduled one), each sweeping
     // its panel's tap blocks over as many tiles as that leaves.
@@ -207,12 +210,12 @@ pub fn forward(
             for tile in u.tile0..u.tile1 {
                 let pix0 = tile * MR;
                 let mr = (g.rows() - pix0).min(MR);
-                // SAFETY: AVX-512F checked above; pixels pix0..pix0+mr and columns
-                // col0..col0+cols of y belong to this unit alone (units split tiles
-                // and panels); every read is inside x, the zero row or the panel.
                 // The first tile of a block pulls it from memory, the others find it
                 // in L2.
                 let fetch = streams && tile == u.tile0;
+                // SAFETY: AVX-512F checked above; pixels pix0..pix0+mr and columns
+                // col0..col0+cols of y belong to this unit alone (units split tiles
+                // and panels); every read is inside x, the zero row or the panel.
                 unsafe { job.tile(pix0, mr, t0, t1, panel, yp, col0, cols, fetch) };
             }
         }
@@ -516,6 +519,26 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn empty_batch_writes_nothing() {
+        if !available() {
+            eprintln!("skipped: this CPU has no AVX-512F, the direct conv does not run here");
+            return;
+        }
+        let g = ConvGeom::new(0, 4, 4, 16, 32, 3, 1, 1, 1).unwrap();
+        let p = PackedWeights::new(&vals(9 * 16 * 32, 0), 3, 16, 32, None).unwrap();
+        let mut y = Vec::new();
+        forward(
+            &g,
+            &[],
+            &p,
+            &Epilogue::default(),
+            &mut y,
+            &mut Workspace::new(),
+        );
+        assert!(y.is_empty());
     }
 
     #[test]
