@@ -201,15 +201,20 @@ impl InferNet {
 
     /// Runs the network on an N x H x W x 3 batch.
     pub fn run(&self, x: &Tensor) -> Result<Tensor, NetError> {
+        // The buffers are locked here, on the calling thread, before entering the
+        // pool: a pool worker holding the lock could, while it waits inside a
+        // layer's parallel split, steal another caller's pass and block on the same
+        // lock forever (several `batch` workers share one network).
+        let mut guard = self.bufs.lock().unwrap_or_else(|e| e.into_inner());
+        let bufs = &mut *guard;
         // The whole pass on one pool worker: each layer then splits its work from
         // inside the pool instead of being handed in from outside and waited for
         // (about 20 hand-offs and wake-ups per pass).
-        rayon::scope(|_| self.run_here(x))
+        rayon::scope(|_| self.run_with(x, bufs))
     }
 
-    fn run_here(&self, x: &Tensor) -> Result<Tensor, NetError> {
-        let mut guard = self.bufs.lock().unwrap_or_else(|e| e.into_inner());
-        let Bufs { ws, a, b, c, d } = &mut *guard;
+    fn run_with(&self, x: &Tensor, bufs: &mut Bufs) -> Result<Tensor, NetError> {
+        let Bufs { ws, a, b, c, d } = bufs;
         self.stem.run(x, a, None, ws)?;
         let (ho, wo) = match (pool::pool_out(a.h, 3, 2, 1), pool::pool_out(a.w, 3, 2, 1)) {
             (Some(h), Some(w)) => (h, w),
