@@ -359,6 +359,15 @@ fn bad_inputs_are_reported_with_exit_codes() {
     let r = train(&d.path().join("r"), &["--resume", s(&missing)]);
     assert_eq!(r.code, 3, "{}", r.stderr);
     assert!(r.stderr.contains("missing.safetensors"), "{}", r.stderr);
+    // RGB dropout: a share in [0, 1), and only for a network that sees RGB and the
+    // pose evidence; neither run writes weights.
+    let r = train(&d.path().join("p"), &["--rgb-dropout", "1.5"]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("RGB dropout 1.5"), "{}", r.stderr);
+    let r = train(&d.path().join("q"), &["--rgb-dropout", "0.5"]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("input rgb+pose"), "{}", r.stderr);
+    assert!(!d.path().join("q/w.safetensors").exists());
     let r = run(&["train", "--help"]);
     assert!(r.stdout.contains("Examples:"), "{}", r.stdout);
 }
