@@ -138,10 +138,26 @@ def read_safetensors(path):
     return out, meta
 
 
-def load_weights(net, path):
-    """Loads densebody weights (any float dtype) into `net`, strict; returns the metadata."""
-    state, meta = read_safetensors(path)
+def _load_state(net, state, meta, path):
     if meta.get("architecture", ARCHITECTURE) != ARCHITECTURE:
         raise SystemExit(f"{path}: architecture {meta.get('architecture')!r}, expected {ARCHITECTURE}")
     net.load_state_dict({k: (v.float() if v.is_floating_point() else v) for k, v in state.items()}, strict=True)
+
+
+def load_weights(net, path):
+    """Loads densebody weights (any float dtype) into `net`, strict; returns the metadata."""
+    state, meta = read_safetensors(path)
+    _load_state(net, state, meta, path)
     return meta
+
+
+def open_weights(path):
+    """(network, metadata) of a weights file, the network built for it: its first conv's
+    input channels (3 `rgb`, 21 `rgb+pose`, 18 `pose`) and its `upsample`."""
+    state, meta = read_safetensors(path)
+    stem = state.get("encoder.conv1.weight")
+    if stem is None or stem.dim() != 4:
+        raise SystemExit(f"{path}: no 4-D encoder.conv1.weight")
+    net = DenseBody(upsample=meta.get("upsample", "nearest"), in_channels=stem.shape[1])
+    _load_state(net, state, meta, path)
+    return net, meta

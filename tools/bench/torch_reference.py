@@ -42,23 +42,14 @@ import densebody_torch as dbt  # noqa: E402
 DEFAULT_THREADS = 2
 
 
-# InputKind::channels() by metadata `input_kind`.
-INPUT_CHANNELS = {"rgb": 3, "rgb+pose": 21, "pose": 18}
-
-
 def _net(a, train):
     torch.manual_seed(0)
-    a.channels = 3
     if getattr(a, "weights", None):
-        _, meta = dbt.read_safetensors(a.weights)
-        kind = meta.get("input_kind", "rgb")
-        if kind not in INPUT_CHANNELS:
-            sys.exit(f"{a.weights}: unknown input_kind {kind!r}")
-        a.channels = INPUT_CHANNELS[kind]
-        net = dbt.DenseBody(upsample=meta.get("upsample", "nearest"), in_channels=a.channels)
-        dbt.load_weights(net, a.weights)
+        net, _ = dbt.open_weights(a.weights)
     else:
         net = dbt.DenseBody()
+    # The input the network takes (21 channels for the shipped rgb+pose weights).
+    a.channels = net.encoder.conv1.in_channels
     net.train(train)
     if a.variant == "cl":
         net = net.to(memory_format=torch.channels_last)

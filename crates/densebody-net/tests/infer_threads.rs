@@ -2,28 +2,12 @@
 //! between its workers: every pass finishes (no deadlock between the network's
 //! buffer lock and the pool's work stealing) and gives the single-caller output.
 
+mod common;
+
+use common::randn;
 use densebody_net::{DenseBodyNet, NetConfig, Tensor};
 use std::sync::{mpsc, Arc};
 use std::time::Duration;
-
-fn input(seed: u64) -> Tensor {
-    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    let data = (0..64 * 64 * 3)
-        .map(|_| {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            (s >> 40) as f32 / (1u64 << 24) as f32
-        })
-        .collect();
-    Tensor {
-        n: 1,
-        h: 64,
-        w: 64,
-        c: 3,
-        data,
-    }
-}
 
 #[test]
 fn concurrent_callers_all_finish_with_the_single_caller_output() {
@@ -37,7 +21,7 @@ fn concurrent_callers_all_finish_with_the_single_caller_output() {
         )
         .unwrap(),
     );
-    let inputs: Vec<Tensor> = (0..4).map(input).collect();
+    let inputs: Vec<Tensor> = (0..4).map(|seed| randn(1, 64, 64, 3, seed)).collect();
     let want: Vec<Vec<f32>> = inputs.iter().map(|x| net.infer(x).unwrap().data).collect();
     let (tx, rx) = mpsc::channel();
     // More callers than pool workers, each with several passes.

@@ -360,6 +360,7 @@ impl Job<'_> {
         _: SyncPtr,
         _: usize,
         _: usize,
+        _: bool,
     ) {
         unreachable!("direct conv needs AVX-512F (checked by forward)")
     }
