@@ -83,14 +83,16 @@ fn log(dir: &Path) -> Vec<(String, u64, u32, u32)> {
 fn interrupted_and_resumed_training_matches_an_uninterrupted_run() {
     let d = tempfile::tempdir().unwrap();
     let (a, b) = (d.path().join("a"), d.path().join("b"));
-    let r = train(&a, &[]);
+    // A depth-weighted loss: the resumed run must take it from the checkpoint's
+    // recipe (it is not given again), or its losses differ.
+    let r = train(&a, &["--depth-weight", "2.5"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let summary: serde_json::Value = serde_json::from_str(&r.stdout).unwrap();
     assert_eq!(summary["steps"], 4);
     assert!(summary["eval_map_error_mm"].as_f64().unwrap().is_finite());
 
     // "Killed" after step 2 (checkpoint written, no output weights yet), then resumed.
-    let r = train(&b, &["--stop-after", "2"]);
+    let r = train(&b, &["--stop-after", "2", "--depth-weight", "2.5"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     assert!(
         !b.join("w.safetensors").exists(),
@@ -246,6 +248,50 @@ fn eval_reports_metrics_on_a_synthetic_test_split() {
     assert_eq!(v["test_time_views"], 2);
     assert!(v["stage_seconds"]["pose"].as_f64().unwrap() > 0.0);
 
+    // The evidence oracle: true 2D and world landmarks, no dense term. The fit then
+    // has exact evidence and must land near the truth whatever the tiny network
+    // predicted; its note says that it is a diagnostic.
+    let guided_pa = v["guided"]["pa_mpjpe_mm"].as_f64().unwrap();
+    let r = run(&[
+        "eval",
+        "--data",
+        s(&data),
+        "--weights",
+        s(&w),
+        "--json",
+        "--limit",
+        "2",
+        "--landmark-regressor",
+        s(&reg),
+        "--oracle",
+        "2d,world,no-dense",
+    ]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let o: serde_json::Value = serde_json::from_str(&r.stdout).unwrap();
+    let oracle_pa = o["guided"]["pa_mpjpe_mm"].as_f64().unwrap();
+    assert!(
+        oracle_pa < 50.0 && oracle_pa < guided_pa,
+        "oracle {oracle_pa} mm, evidence {guided_pa} mm"
+    );
+    assert!(
+        o["guided_fit"].as_str().unwrap().contains("DIAGNOSTIC"),
+        "{o}"
+    );
+    assert_eq!(
+        o["pa_mpjpe_mm"], v["pa_mpjpe_mm"],
+        "the network stage is untouched"
+    );
+    let r = run(&[
+        "eval",
+        "--data",
+        s(&data),
+        "--weights",
+        s(&w),
+        "--oracle",
+        "3d",
+    ]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+
     // Each sample's own crop (the comparison path): no detection statistics, every
     // sample scored, no guided fit (it needs the landmarks).
     let rows = d.path().join("rows.jsonl");
@@ -364,6 +410,11 @@ fn bad_inputs_are_reported_with_exit_codes() {
     let r = train(&d.path().join("p"), &["--rgb-dropout", "1.5"]);
     assert_eq!(r.code, 2, "{}", r.stderr);
     assert!(r.stderr.contains("RGB dropout 1.5"), "{}", r.stderr);
+    for w in ["0", "-1", "11", "nan"] {
+        let r = train(&d.path().join("dw"), &["--depth-weight", w]);
+        assert_eq!(r.code, 2, "--depth-weight {w}: {}", r.stderr);
+    }
+    assert!(!d.path().join("dw/w.safetensors").exists());
     let r = train(&d.path().join("q"), &["--rgb-dropout", "0.5"]);
     assert_eq!(r.code, 2, "{}", r.stderr);
     assert!(r.stderr.contains("input rgb+pose"), "{}", r.stderr);

@@ -17,6 +17,8 @@ pub struct MapLoss {
     pub tv_pairs: Vec<(u32, u32)>,
     /// Weight of the total-variation term.
     pub tv_lambda: f32,
+    /// Relative L1 weight of the map's x, y and z (depth) channels.
+    pub channel_weight: [f32; 3],
     weight_sum: f32,
 }
 
@@ -86,8 +88,19 @@ impl MapLoss {
             weight,
             tv_pairs,
             tv_lambda,
+            channel_weight: [1.0; 3],
             weight_sum,
         })
+    }
+
+    /// The loss with the depth (z) channel's L1 weighted `w` against 1 for x and y.
+    /// The L1 term stays a weighted mean (divided by the channel weights' sum).
+    pub fn with_depth_weight(mut self, w: f32) -> Result<Self, LossError> {
+        if !w.is_finite() || w <= 0.0 {
+            return Err(LossError::BadWeight);
+        }
+        self.channel_weight = [1.0, 1.0, w];
+        Ok(self)
     }
 
     /// Loss of a batch and its gradient with respect to `pred` (written to `grad`,
@@ -112,7 +125,8 @@ impl MapLoss {
             "map size is not a multiple of R*R*3"
         );
         let batch = pred.len() / per_sample;
-        let l1_norm = 1.0 / (batch as f32 * self.weight_sum * 3.0);
+        let cw = self.channel_weight;
+        let l1_norm = 1.0 / (batch as f32 * self.weight_sum * (cw[0] + cw[1] + cw[2]));
         let tv_norm = if self.tv_pairs.is_empty() {
             0.0
         } else {
@@ -127,15 +141,16 @@ impl MapLoss {
             let g = &mut grad[off..off + per_sample];
             for i in 0..texels {
                 let w = self.weight[i];
-                for c in 0..3 {
+                for (c, &wch) in cw.iter().enumerate() {
                     let k = i * 3 + c;
                     if w == 0.0 {
                         g[k] = 0.0;
                         continue;
                     }
                     let d = p[k] - t[k];
-                    l1 += (w * d.abs()) as f64;
-                    g[k] = w * l1_norm * sign(d);
+                    let wc = w * wch;
+                    l1 += (wc * d.abs()) as f64;
+                    g[k] = wc * l1_norm * sign(d);
                 }
             }
             if tv_norm != 0.0 {
@@ -214,6 +229,33 @@ mod tests {
         assert!((grad[0] - (1.0 / 12.0 + 1.0 / 6.0)).abs() < 1e-6);
         // texel 1 x: TV pulls it up: -1/6
         assert!((grad[3] + 1.0 / 6.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn depth_weight_scales_the_z_channel_only() {
+        let l = MapLoss::new(
+            2,
+            vec![1.0, 1.0, 2.0, 0.0],
+            &[Some(0), Some(0), Some(1), None],
+            0.0,
+        )
+        .unwrap()
+        .with_depth_weight(2.0)
+        .unwrap();
+        let target = vec![0.0; 12];
+        let mut pred = vec![0.0; 12];
+        pred[0] = 1.0; // texel 0, x
+        pred[2] = 1.0; // texel 0, z
+        let mut grad = vec![0.0; 12];
+        let v = l.evaluate(&pred, &target, &mut grad);
+        // (1 * 1 + 2 * 1) / (weight_sum 4 * channel weights 1 + 1 + 2)
+        assert!((v.l1 - 3.0 / 16.0).abs() < 1e-6, "{v:?}");
+        assert!((grad[0] - 1.0 / 16.0).abs() < 1e-7);
+        assert!((grad[2] - 2.0 / 16.0).abs() < 1e-7);
+        let base = tiny();
+        for w in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+            assert!(base.clone().with_depth_weight(w).is_err(), "{w}");
+        }
     }
 
     #[test]

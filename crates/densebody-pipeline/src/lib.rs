@@ -29,6 +29,7 @@ pub mod error;
 pub mod export;
 pub mod flip;
 pub mod framing;
+pub mod guide;
 pub mod options;
 pub mod people;
 pub mod predictor;
@@ -36,6 +37,10 @@ pub mod preview;
 pub mod staging;
 
 pub use error::{ErrorKind, PipelineError, Result};
+pub use guide::{
+    guided_options, Guide, GUIDED_DENSE_WEIGHT, GUIDED_LANDMARK_WEIGHT, POSE_PRIOR_FILE,
+    REGRESSOR_FILE,
+};
 pub use options::{
     output_format, Format, Influences, OutputFile, PipelineOptions, PoseModelChoice,
     ReconstructOptions, RestPose, RigPreset,
@@ -47,14 +52,6 @@ use framing::{FrameError, NormBox};
 
 /// A fit residual (mm) above which the result is reported as poor.
 pub const POOR_RESIDUAL_MM: f64 = 40.0;
-
-/// Weights of the keypoint-guided fit's dense (network map) and 2D landmark terms.
-/// The landmarks come from a real-data model and decide the pose; the dense term
-/// (the network's map, synthetic-trained) keeps the surface shape and depth. 0.2
-/// was chosen on a validation split for the conditioned network (0.05, 0.2, 0.5:
-/// docs/evaluation.md); the weaker RGB network's map wanted 0.05.
-pub const GUIDED_DENSE_WEIGHT: f32 = 0.2;
-pub const GUIDED_LANDMARK_WEIGHT: f32 = 1.0;
 
 /// Median landmark reprojection error, as a share of the person's height, above
 /// which a guided fit is reported as poor.
@@ -198,16 +195,6 @@ fn load_pose_from(
         .map_err(|e| PipelineError::BadInput(e.to_string()))
 }
 
-/// What the keypoint-guided fit needs besides the body model.
-struct Guide {
-    regressor: densebody_fit::LandmarkRegressor,
-    prior: Option<std::sync::Arc<densebody_fit::PosePrior>>,
-}
-
-/// File names of the keypoint fit's data, beside the pose model's files.
-pub const REGRESSOR_FILE: &str = "landmark_regressor.safetensors";
-pub const POSE_PRIOR_FILE: &str = "pose_prior.safetensors";
-
 /// Everything loaded once per run.
 pub struct Pipeline {
     model: &'static BodyModel,
@@ -288,24 +275,9 @@ impl Pipeline {
             self.guide = None;
             return Ok(self);
         };
-        let reg_path = dir.join(REGRESSOR_FILE);
-        let regressor = densebody_fit::LandmarkRegressor::load(&reg_path, self.model)
-            .map_err(|e| PipelineError::BadInput(e.to_string()))?;
-        let prior_path = dir.join(POSE_PRIOR_FILE);
-        let prior = if prior_path.is_file() {
-            Some(std::sync::Arc::new(
-                densebody_fit::PosePrior::load(&prior_path, &self.fit_model)
-                    .map_err(|e| PipelineError::BadInput(e.to_string()))?,
-            ))
-        } else {
-            tracing::info!(
-                "no {}: the keypoint fit runs without the pose prior",
-                prior_path.display()
-            );
-            None
-        };
+        let guide = Guide::load(&dir, self.model, &self.fit_model)?;
         self.pose = Some(pose);
-        self.guide = Some(Guide { regressor, prior });
+        self.guide = Some(guide);
         Ok(self)
     }
 
@@ -608,12 +580,7 @@ impl Pipeline {
         let fitted = match (person, &self.guide) {
             (Some(p), Some(g)) => {
                 let kp = keypoints_in_crop(&p.landmarks, &p.seen, &p.world, &crop);
-                let opts = densebody_fit::GuidedOptions {
-                    pose_prior: g.prior.clone(),
-                    dense_weight: GUIDED_DENSE_WEIGHT,
-                    landmark_weight: GUIDED_LANDMARK_WEIGHT,
-                    ..densebody_fit::GuidedOptions::default()
-                };
+                let opts = g.options();
                 densebody_fit::fit_guided(
                     &self.fit_model,
                     &g.regressor,

@@ -19,13 +19,14 @@ use densebody_fit::{
 use densebody_net::{DenseBodyNet, Tensor};
 use densebody_pipeline::flip::{self, average_views, view_image, View};
 use densebody_pipeline::{
-    keypoints_in_crop, PoseModelChoice, GUIDED_DENSE_WEIGHT, GUIDED_LANDMARK_WEIGHT,
-    POSE_PRIOR_FILE, REGRESSOR_FILE as LANDMARK_REGRESSOR_FILE,
+    guided_options, keypoints_in_crop, PoseModelChoice, GUIDED_DENSE_WEIGHT,
+    GUIDED_LANDMARK_WEIGHT, POSE_PRIOR_FILE, REGRESSOR_FILE as LANDMARK_REGRESSOR_FILE,
 };
 use densebody_synth::{sample_crop_frame, Sample, ShardReader};
 use densebody_uvmap::{CropFrame, UvMapper};
 
 use crate::data::require_file;
+pub use crate::eval_pipeline::EvidenceOracle;
 use crate::eval_pipeline::{box_side, detected_frame, pose_dir, project, PckSum, PoseStage};
 use crate::input::InputEncoder;
 use crate::metrics::{
@@ -58,6 +59,8 @@ pub struct EvalOptions {
     /// folder's `landmark_regressor.safetensors` if there is one; otherwise that
     /// stage is skipped and the report says so).
     pub landmark_regressor: Option<PathBuf>,
+    /// Diagnostic: ground truth in place of parts of the guided fit's evidence.
+    pub oracle: EvidenceOracle,
     /// Diagnostic: keep every sample's numbers ([`EvalReport::per_sample`]).
     pub per_sample: bool,
 }
@@ -75,6 +78,7 @@ impl EvalOptions {
             bn_batch_stats: false,
             pose: PoseModelChoice::Default,
             landmark_regressor: None,
+            oracle: EvidenceOracle::default(),
             per_sample: false,
         }
     }
@@ -340,6 +344,7 @@ pub fn evaluate(opts: &EvalOptions, progress: EvalProgress<'_>) -> Result<EvalRe
         regressor: JointRegressor::fit(&model, 200, 128, 1)?,
         fit,
         guided,
+        oracle: opts.oracle,
         model: &model,
         mapper: &mapper,
         data,
@@ -526,12 +531,15 @@ fn guided_stage(
             |(_, p)| format!("pose prior {}", p.display())
         )
     );
-    let gopts = GuidedOptions {
-        pose_prior: prior.map(|(p, _)| p),
-        dense_weight: GUIDED_DENSE_WEIGHT,
-        landmark_weight: GUIDED_LANDMARK_WEIGHT,
-        ..GuidedOptions::default()
+    let note = if opts.oracle.any() {
+        format!(
+            "{note}; DIAGNOSTIC, ground truth in place of the evidence: {:?}",
+            opts.oracle
+        )
+    } else {
+        note
     };
+    let gopts = guided_options(prior.map(|(p, _)| p));
     Ok((Some((reg, gopts)), note))
 }
 
@@ -705,6 +713,7 @@ struct Scorer<'a> {
     regressor: JointRegressor,
     fit: Option<FitModel<'a>>,
     guided: Option<(LandmarkRegressor, GuidedOptions)>,
+    oracle: EvidenceOracle,
     /// The dataset, for messages.
     data: &'a Path,
 }
@@ -829,7 +838,9 @@ impl Scorer<'_> {
         // The guided fit works in the map frame (2D landmarks constrain x, y there),
         // its result leaves it through the crop frame like the network's vertices.
         let t_guided = Instant::now();
-        match fit_guided(fm, reg, Some((&map_v, None)), kp, gopts) {
+        let kp = self.oracle.apply(kp.clone(), reg, &p.frame, gt_v)?;
+        let dense = (!self.oracle.no_dense).then_some((&map_v[..], None));
+        match fit_guided(fm, reg, dense, &kp, gopts) {
             Ok(g) => {
                 let v = p.frame.points_from_map(&g.fit.vertices_input);
                 let j = p.frame.points_from_map(&g.fit.smpl24_input);

@@ -10,12 +10,14 @@
 //!
 //! Also here: the 2D metric (PCK of projected joints, [`PckSum`]). The guided fit's
 //! keypoints come from the pipeline's own conversion
-//! ([`densebody_pipeline::keypoints_in_crop`]).
+//! ([`densebody_pipeline::keypoints_in_crop`]); the diagnostic [`EvidenceOracle`]
+//! swaps parts of them for the truth.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use densebody_body::BodyModel;
+use densebody_fit::{Keypoints, LandmarkRegressor};
 use densebody_net::DenseBodyNet;
 use densebody_photo::{CropBox, Photo};
 use densebody_pipeline::{
@@ -31,6 +33,53 @@ use crate::TrainError;
 /// PCK thresholds, as fractions of the body height (the larger side of the
 /// ground-truth projected body's box).
 pub const PCK_ALPHAS: [f64; 2] = [0.05, 0.1];
+
+/// Diagnostic: ground truth in place of the pose model's evidence in the guided
+/// fit, to measure what each part of the evidence costs (docs/evaluation.md).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct EvidenceOracle {
+    /// The 2D landmarks are the landmark regressor on the true vertices, projected
+    /// (all seen, confidence 1).
+    pub landmarks_2d: bool,
+    /// The world landmarks are the regressor on the true camera-frame vertices,
+    /// hip-centred.
+    pub world: bool,
+    /// No dense term (landmarks and priors only).
+    pub no_dense: bool,
+}
+
+impl EvidenceOracle {
+    /// Whether any evidence is replaced or left out.
+    pub fn any(&self) -> bool {
+        self.landmarks_2d || self.world || self.no_dense
+    }
+
+    /// `kp` with the parts this oracle names replaced by the truth (`truth_cam`: the
+    /// true vertices, camera frame; `frame`: the crop's).
+    pub fn apply(
+        &self,
+        mut kp: Keypoints,
+        regressor: &LandmarkRegressor,
+        frame: &CropFrame,
+        truth_cam: &[[f32; 3]],
+    ) -> Result<Keypoints, TrainError> {
+        if self.landmarks_2d {
+            let lm = regressor.apply(&frame.points_to_map(truth_cam)?);
+            kp.points_2d = lm.iter().map(|p| [p[0], p[1]]).collect();
+            kp.confidence = vec![1.0; lm.len()];
+        }
+        if self.world {
+            let lm = regressor.apply(truth_cam);
+            let hip = [0, 1, 2].map(|k| 0.5 * (lm[23][k] + lm[24][k]));
+            kp.world = Some(
+                lm.iter()
+                    .map(|p| [0, 1, 2].map(|k| p[k] - hip[k]))
+                    .collect(),
+            );
+        }
+        Ok(kp)
+    }
+}
 
 /// What the pose model and the network made of one test render.
 pub struct Detected {

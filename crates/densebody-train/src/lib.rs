@@ -19,7 +19,7 @@ mod train;
 
 pub use data::{build_loss, fill_batch, DataSource};
 pub use error::{ErrorKind, TrainError};
-pub use eval::{evaluate, EvalOptions, EvalProgress, EvalReport, Facing};
+pub use eval::{evaluate, EvalOptions, EvalProgress, EvalReport, EvidenceOracle, Facing};
 pub use train::{
     checkpoint_path, evaluate_set, export_checkpoint, train, weights_metadata, LogLine, Progress,
     TrainOptions, TrainSummary, MONITOR_SEED,

@@ -70,6 +70,11 @@ pub struct TrainOptions {
     /// the network must then place the body from the pose evidence alone, which
     /// looks alike on renders and photos. A resumed run keeps its checkpoint's.
     pub rgb_dropout: f32,
+    /// L1 weight of the map's depth channel against 1 for x and y. The guided fit
+    /// takes x and y from the pose model's landmarks and depth from the map, so
+    /// depth is what the pipeline needs of the network. A resumed run keeps its
+    /// checkpoint's.
+    pub depth_weight: f32,
 }
 
 impl TrainOptions {
@@ -87,6 +92,13 @@ impl TrainOptions {
             return Err(TrainError::Options(format!(
                 "RGB dropout {} must be in [0, 1)",
                 self.rgb_dropout
+            )));
+        }
+        if !(self.depth_weight.is_finite() && self.depth_weight > 0.0 && self.depth_weight <= 10.0)
+        {
+            return Err(TrainError::Options(format!(
+                "depth weight {} must be in (0, 10]",
+                self.depth_weight
             )));
         }
         if self.resume.is_none() && (self.batch == 0 || self.steps == 0) {
@@ -279,7 +291,8 @@ impl<'o> Run<'o> {
         let recipe = Recipe::of(&state, opts);
         let model = Arc::new(densebody_body::default_model().map_err(TrainError::BodyModel)?);
         let mapper = Arc::new(UvMapper::for_model(&model, r)?);
-        let loss = build_loss(&model, &mapper, recipe.masks, recipe.tv_lambda)?;
+        let loss = build_loss(&model, &mapper, recipe.masks, recipe.tv_lambda)?
+            .with_depth_weight(recipe.depth_weight)?;
         let input = InputEncoder::new(
             net.cfg.input,
             model.clone(),
@@ -544,6 +557,7 @@ fn fresh(opts: &TrainOptions) -> Result<(DenseBodyNet, Adam, TrainState), TrainE
         "resolution": opts.resolution,
         "input": net.cfg.input.name(),
         "rgb_dropout": opts.rgb_dropout,
+        "depth_weight": opts.depth_weight,
     });
     let state = TrainState {
         step: 0,
@@ -565,6 +579,7 @@ struct Recipe {
     masks: MaskOptions,
     procedural_only: bool,
     rgb_dropout: f32,
+    depth_weight: f32,
 }
 
 impl Recipe {
@@ -582,6 +597,7 @@ impl Recipe {
                 .unwrap_or(opts.procedural_only),
             // A fresh run records it; checkpoints from before the option had none.
             rgb_dropout: f32_or("rgb_dropout", 0.0),
+            depth_weight: f32_or("depth_weight", 1.0),
         }
     }
 }

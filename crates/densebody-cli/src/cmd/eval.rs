@@ -4,7 +4,7 @@ use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use densebody_pipeline::PoseModelChoice;
-use densebody_train::{evaluate, EvalOptions, EvalReport};
+use densebody_train::{evaluate, EvalOptions, EvalReport, EvidenceOracle};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::exit::bad_input;
@@ -54,6 +54,12 @@ pub struct Args {
     /// stage is skipped).
     #[arg(long, value_name = "FILE", conflicts_with = "no_pose_model")]
     pub landmark_regressor: Option<PathBuf>,
+    /// Diagnostic: ground truth in place of parts of the guided fit's evidence
+    /// (comma list: 2d = true 2D landmarks, world = true world landmarks,
+    /// no-dense = no dense term), to measure what each part costs.
+    #[arg(long, value_name = "LIST", hide = true, value_delimiter = ',',
+          value_parser = ["2d", "world", "no-dense"], conflicts_with = "no_pose_model")]
+    pub oracle: Vec<String>,
     /// Diagnostic: also write every sample's numbers (JSON lines) to FILE.
     #[arg(long, value_name = "FILE", hide = true)]
     pub per_sample: Option<PathBuf>,
@@ -79,6 +85,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         landmark_regressor: args.landmark_regressor.clone(),
         per_sample: args.per_sample.is_some(),
+        oracle: EvidenceOracle {
+            landmarks_2d: args.oracle.iter().any(|o| o == "2d"),
+            world: args.oracle.iter().any(|o| o == "world"),
+            no_dense: args.oracle.iter().any(|o| o == "no-dense"),
+        },
         ..EvalOptions::new(weights, args.data.clone())
     };
     let pb = if std::io::stderr().is_terminal() {

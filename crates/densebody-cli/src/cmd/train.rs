@@ -88,6 +88,10 @@ pub struct Args {
     /// only): the network learns to place the body from the pose evidence alone.
     #[arg(long, default_value_t = 0.0, value_name = "P")]
     pub rgb_dropout: f32,
+    /// L1 weight of the map's depth channel against 1 for x and y (the guided fit
+    /// takes x and y from the landmarks, depth from the map).
+    #[arg(long, default_value_t = 1.0, value_name = "W")]
+    pub depth_weight: f32,
     /// Write the output weights in f16 (half the size).
     #[arg(long)]
     pub half: bool,
@@ -183,6 +187,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         stop_after: args.stop_after,
         procedural_only: args.procedural_only,
         rgb_dropout: args.rgb_dropout,
+        depth_weight: args.depth_weight,
         half: args.half,
         init: args.init.clone(),
         input: args.input,
