@@ -44,17 +44,21 @@ class MapLoss:
     """Weighted L1 (mean 1 weight per channel) + lambda x mean |same-part neighbour
     difference|, as crates/densebody-net/src/loss.rs. Maps are NHWC."""
 
-    def __init__(self, masks, tv_lambda, device):
+    def __init__(self, masks, tv_lambda, device, depth_weight=1.0):
         self.w = torch.from_numpy(masks["weight"]).to(device)[None, :, :, None]
         self.right = torch.from_numpy(masks["tv_right"]).to(device)[None, :, :-1, None]
         self.down = torch.from_numpy(masks["tv_down"]).to(device)[None, :-1, :, None]
         self.w_sum = float(masks["weight"].sum())
         self.pairs = float(masks["tv_right"].sum() + masks["tv_down"].sum())
         self.tv_lambda = tv_lambda
+        # Channel weights x, y, z (densebody train --depth-weight); the L1 term stays a
+        # weighted mean, divided by their sum.
+        self.cw = torch.tensor([1.0, 1.0, depth_weight], device=device)[None, None, None, :]
+        self.cw_sum = 2.0 + depth_weight
 
     def __call__(self, pred, target):
         b = pred.shape[0]
-        l1 = (self.w * (pred - target).abs()).sum() / (b * self.w_sum * 3)
+        l1 = (self.w * self.cw * (pred - target).abs()).sum() / (b * self.w_sum * self.cw_sum)
         tv = torch.zeros((), device=pred.device)
         if self.tv_lambda > 0 and self.pairs > 0:
             dx = (pred[:, :, 1:] - pred[:, :, :-1]).abs() * self.right
@@ -145,6 +149,7 @@ def main():
     ap.add_argument("--warmup-fraction", type=float, default=0.03)
     ap.add_argument("--final-lr-fraction", type=float, default=0.05)
     ap.add_argument("--tv-lambda", type=float, default=0.3)
+    ap.add_argument("--depth-weight", type=float, default=1.0, help="L1 weight of the map's depth channel (x, y: 1)")
     ap.add_argument("--min-fresh", type=int, default=2048, help="fresh samples to wait for before step 1")
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     ap.add_argument("--log", default=None, help="JSON-lines log")
@@ -169,7 +174,7 @@ def main():
     state = {k: (v.float() if v.is_floating_point() else v) for k, v in load_file(args.init).items()}
     net.load_state_dict(state, strict=True)
     net = net.to(dev).to(memory_format=torch.channels_last)
-    loss_fn = MapLoss(load_np(args.masks), args.tv_lambda, dev)
+    loss_fn = MapLoss(load_np(args.masks), args.tv_lambda, dev, args.depth_weight)
     opt = torch.optim.Adam(net.parameters(), lr=args.lr)
     amp = dev.type == "cuda"
 
@@ -222,7 +227,7 @@ def main():
         "device": torch.cuda.get_device_name(0) if amp else "cpu",
         "batch": args.batch, "optimizer": "adam", "lr": args.lr,
         "warmup_fraction": args.warmup_fraction, "final_fraction": args.final_lr_fraction,
-        "tv_lambda": args.tv_lambda, "joint_boost": mask_meta.get("joint_boost"),
+        "tv_lambda": args.tv_lambda, "depth_weight": args.depth_weight, "joint_boost": mask_meta.get("joint_boost"),
         "joint_radius": mask_meta.get("joint_radius"), "init": args.init,
         "data": args.data, "fresh_samples": feed.used, "redrawn_samples": feed.redrawn,
         "amp": "bf16" if amp else "off",
