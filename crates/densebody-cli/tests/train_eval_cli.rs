@@ -189,18 +189,23 @@ fn eval_reports_metrics_on_a_synthetic_test_split() {
         .unwrap();
 
     // The default: the whole pipeline (pose model -> crop -> network -> fits).
-    let r = run(&[
-        "eval",
-        "--data",
-        s(&data),
-        "--weights",
-        s(&w),
-        "--json",
-        "--limit",
-        "2",
-        "--landmark-regressor",
-        s(&reg),
-    ]);
+    let pipeline_eval = |extra: &[&str]| {
+        let mut a = vec![
+            "eval",
+            "--data",
+            s(&data),
+            "--weights",
+            s(&w),
+            "--json",
+            "--limit",
+            "2",
+            "--landmark-regressor",
+            s(&reg),
+        ];
+        a.extend_from_slice(extra);
+        run(&a)
+    };
+    let r = pipeline_eval(&[]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let v: serde_json::Value = serde_json::from_str(&r.stdout).unwrap();
     assert_eq!(v["mode"], "pipeline");
@@ -252,20 +257,7 @@ fn eval_reports_metrics_on_a_synthetic_test_split() {
     // has exact evidence and must land near the truth whatever the tiny network
     // predicted; its note says that it is a diagnostic.
     let guided_pa = v["guided"]["pa_mpjpe_mm"].as_f64().unwrap();
-    let r = run(&[
-        "eval",
-        "--data",
-        s(&data),
-        "--weights",
-        s(&w),
-        "--json",
-        "--limit",
-        "2",
-        "--landmark-regressor",
-        s(&reg),
-        "--oracle",
-        "2d,world,no-dense",
-    ]);
+    let r = pipeline_eval(&["--oracle", "2d,world,no-dense"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let o: serde_json::Value = serde_json::from_str(&r.stdout).unwrap();
     let oracle_pa = o["guided"]["pa_mpjpe_mm"].as_f64().unwrap();
