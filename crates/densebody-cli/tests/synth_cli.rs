@@ -209,3 +209,100 @@ fn bad_input_and_usage_errors() {
         serde_json::from_slice(&std::fs::read(dir.join("index.json")).unwrap()).unwrap();
     assert_eq!(index["count"], 2);
 }
+
+/// `--evidence`: one file per shard, written with the shard; the drawn evidence is
+/// what `densebody train` draws for the same samples, and each file's reference is
+/// the network's encoding of its first sample as stored.
+#[test]
+fn evidence_files_hold_the_training_draws() {
+    use densebody_net::{encode_conditioned, InputKind, PoseEvidence};
+    use safetensors::SafeTensors;
+    let d = tempfile::tempdir().unwrap();
+    let dir = d.path().join("ev");
+    let pose = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/pose");
+    let args = [
+        "-o",
+        dir.to_str().unwrap(),
+        "--count",
+        "5",
+        "--seed",
+        "9",
+        "--resolution",
+        "64",
+    ];
+    let mut a = args.to_vec();
+    a.extend([
+        "--shard-size",
+        "2",
+        "--evidence",
+        "--pose-model",
+        pose.to_str().unwrap(),
+    ]);
+    let r = run(&a);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let model = std::sync::Arc::new(densebody_body::default_model().unwrap());
+    let drawer = densebody_train::input::EvidenceDrawer::find(model, Some(&pose), 9).unwrap();
+    let mut reader = densebody_synth::ShardReader::open(&dir).unwrap();
+    for (k, first, n) in [(0, 0, 2), (1, 2, 2), (2, 4, 1)] {
+        let bytes = std::fs::read(dir.join(format!("evidence/shard-{k:05}.safetensors"))).unwrap();
+        let st = SafeTensors::deserialize(&bytes).unwrap();
+        let f32s = |name: &str| -> Vec<f32> {
+            let t = st.tensor(name).unwrap();
+            t.data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect()
+        };
+        let (points, conf, mask) = (
+            f32s("points"),
+            f32s("confidence"),
+            st.tensor("mask").unwrap(),
+        );
+        assert_eq!(points.len(), n * 66);
+        assert_eq!(mask.shape(), [n, 64, 64]);
+        for i in 0..n {
+            let want = drawer
+                .draw(&reader.get((first + i) as u64).unwrap())
+                .unwrap();
+            let got: Vec<f32> = want.points.iter().flatten().copied().collect();
+            assert_eq!(
+                &points[i * 66..(i + 1) * 66],
+                &got[..],
+                "sample {}",
+                first + i
+            );
+            assert_eq!(&conf[i * 33..(i + 1) * 33], &want.confidence[..]);
+            let m = &mask.data()[i * 4096..(i + 1) * 4096];
+            assert!(m
+                .iter()
+                .zip(&want.mask)
+                .all(|(&q, &v)| (f32::from(q) / 255.0 - v).abs() <= 0.5 / 255.0 + 1e-6));
+        }
+        let stored = PoseEvidence::new(
+            points[..66].chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
+            conf[..33].to_vec(),
+            mask.data()[..4096]
+                .iter()
+                .map(|&q| f32::from(q) / 255.0)
+                .collect(),
+            64,
+        )
+        .unwrap();
+        let enc = encode_conditioned(InputKind::Pose, 64, 64, None, Some(&stored)).unwrap();
+        assert_eq!(f32s("reference"), enc, "shard {k}");
+    }
+    // A folder without the regressor and noise model is named, exit 3, no dataset.
+    let bad = d.path().join("bad");
+    let mut a = args.to_vec();
+    a[1] = bad.to_str().unwrap();
+    a.extend(["--evidence", "--pose-model", d.path().to_str().unwrap()]);
+    let r = run(&a);
+    assert_eq!(
+        r.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    assert!(String::from_utf8_lossy(&r.stderr).contains("landmark"));
+    assert!(!bad.join("index.json").exists());
+}

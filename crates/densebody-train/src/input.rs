@@ -51,6 +51,24 @@ impl EvidenceDrawer {
         })
     }
 
+    /// [`EvidenceDrawer::open`] on `pose_dir`, else on the pose-model search's folder.
+    pub fn find(
+        model: Arc<BodyModel>,
+        pose_dir: Option<&Path>,
+        seed: u64,
+    ) -> Result<Self, TrainError> {
+        let dir: PathBuf = match pose_dir {
+            Some(d) => d.to_path_buf(),
+            None => crate::eval_pipeline::pose_dir(&densebody_pipeline::PoseModelChoice::Default)
+                .ok_or_else(|| {
+                    TrainError::Options(
+                        "the pose evidence needs the landmark regressor and noise model: no pose-model folder found (pass --pose-model DIR)".into(),
+                    )
+                })?,
+        };
+        EvidenceDrawer::open(model, &dir, seed)
+    }
+
     /// The evidence of `s` in its crop's map frame.
     pub fn draw(&self, s: &Sample) -> Result<PoseEvidence, TrainError> {
         let mix = self.seed ^ s.meta.index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
@@ -98,19 +116,9 @@ impl InputEncoder {
         if !kind.uses_pose() {
             return Ok(InputEncoder::rgb());
         }
-        let dir: PathBuf = match pose_dir {
-            Some(d) => d.to_path_buf(),
-            None => crate::eval_pipeline::pose_dir(&densebody_pipeline::PoseModelChoice::Default)
-                .ok_or_else(|| {
-                    TrainError::Options(format!(
-                        "input {} needs the landmark regressor and noise model: no pose-model folder found (pass --pose-model DIR)",
-                        kind.name()
-                    ))
-                })?,
-        };
         Ok(InputEncoder {
             kind,
-            drawer: Some(EvidenceDrawer::open(model, &dir, seed)?),
+            drawer: Some(EvidenceDrawer::find(model, pose_dir, seed)?),
         })
     }
 

@@ -12,6 +12,7 @@ mod error;
 mod eval;
 mod eval_pipeline;
 pub mod evidence;
+pub mod evidence_file;
 pub mod input;
 pub mod landmark_data;
 pub mod metrics;

@@ -10,9 +10,8 @@ strip -o .gpu/densebody target/release/densebody
 python3 -c "import lzma,shutil; shutil.copyfileobj(open('.gpu/densebody','rb'), lzma.open('.gpu/densebody.xz','wb'))"
 rm .gpu/densebody
 target/release/densebody uvmap masks -o .gpu/masks128.safetensors --resolution 128 --joint-boost 3
-# The GPU trainer feeds RGB only (no pose evidence yet), so it starts from the last
-# RGB weights (round 5), not the shipped rgb+pose ones.
-git show bb75a81:assets/weights/densebody_default.safetensors > .gpu/rgb_init.safetensors
+# The round starts from the shipped weights (assets/weights, in the carried tree);
+# their input kind decides what the trainer feeds.
 # The CMU training clip, where Debian's assimp-testmodels provides it.
 cp /usr/share/assimp/models/BVH/01_01.bvh .gpu/ 2>/dev/null || echo "no CMU 01_01.bvh: DeepMimic and procedural poses only"
 du -sh .gpu

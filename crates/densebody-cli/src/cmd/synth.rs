@@ -11,6 +11,8 @@ use densebody_synth::shard::{DatasetIndex, ShardWriter};
 use densebody_synth::{
     clips, preview, sample_crop_frame, PoseSources, SampleStream, Split, SynthConfig, Synthesizer,
 };
+use densebody_train::evidence_file::{EvidenceWriter, EVIDENCE_DIR};
+use densebody_train::input::EvidenceDrawer;
 use indicatif::{ProgressBar, ProgressStyle};
 
 const EXAMPLE: &str = "Examples:
@@ -68,6 +70,16 @@ pub struct Args {
     /// occluders or degradations).
     #[arg(long)]
     pub geometry_only: bool,
+    /// Also draw each sample's pose evidence (landmarks and mask, through the
+    /// measured noise model, seeded by --seed) into DIR/evidence/ (one file per
+    /// shard, written before the shard is listed), for trainers that cannot draw it
+    /// (tools/train/gpu/torch_train.py).
+    #[arg(long, conflicts_with = "bench")]
+    pub evidence: bool,
+    /// Folder with the landmark regressor and noise model for --evidence (default:
+    /// the pose-model search).
+    #[arg(long, value_name = "DIR", requires = "evidence")]
+    pub pose_model: Option<PathBuf>,
     /// Body model (.safetensors asset, SMPL .npz/.pkl); default: the embedded model.
     #[arg(long, value_name = "MODEL")]
     pub body: Option<PathBuf>,
@@ -197,7 +209,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .file_name()
                 .map(|n| n.to_string_lossy().into_owned())
                 .unwrap_or_default();
-            if p.is_dir() && name.starts_with("shard-") {
+            if p.is_dir() && (name.starts_with("shard-") || name == EVIDENCE_DIR) {
                 std::fs::remove_dir_all(&p)
                     .with_context(|| format!("cannot remove {}", p.display()))?;
             } else if name == "index.json" || name == "preview.png" {
@@ -220,12 +232,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         clips: clip_names,
         shards: vec![],
     };
+    let mut evidence = if args.evidence {
+        let drawer = EvidenceDrawer::find(model.clone(), args.pose_model.as_deref(), args.seed)
+            .map_err(crate::exit::train)?;
+        Some(
+            EvidenceWriter::create(&dir, drawer, args.shard_size, args.seed)
+                .map_err(crate::exit::train)?,
+        )
+    } else {
+        None
+    };
     let mut writer = ShardWriter::create(&dir, args.shard_size, index)?;
     let pb = progress(args.count);
     let start = std::time::Instant::now();
     let mut shown = Vec::new();
     for s in SampleStream::new(synth.clone(), args.seed, split, 0, Some(args.count), jobs) {
         let s = s?;
+        // Before the shard can close: its evidence file exists once it is listed.
+        if let Some(ev) = evidence.as_mut() {
+            ev.push(&s, args.count).map_err(crate::exit::train)?;
+        }
         writer.push(&s)?;
         if args.preview && shown.len() < PREVIEW_SAMPLES {
             let frame = sample_crop_frame(&s.meta.camera, s.meta.root_depth)?;
