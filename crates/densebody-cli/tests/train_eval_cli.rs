@@ -188,8 +188,8 @@ fn eval_reports_metrics_on_a_synthetic_test_split() {
         .save(&reg)
         .unwrap();
 
-    // The default: the whole pipeline (pose model -> crop -> network -> fits).
-    let pipeline_eval = |extra: &[&str]| {
+    // The JSON report of the first two samples, with `extra` options.
+    let eval_two = |extra: &[&str]| {
         let mut a = vec![
             "eval",
             "--data",
@@ -199,13 +199,12 @@ fn eval_reports_metrics_on_a_synthetic_test_split() {
             "--json",
             "--limit",
             "2",
-            "--landmark-regressor",
-            s(&reg),
         ];
         a.extend_from_slice(extra);
         run(&a)
     };
-    let r = pipeline_eval(&[]);
+    // The default: the whole pipeline (pose model -> crop -> network -> fits).
+    let r = eval_two(&["--landmark-regressor", s(&reg)]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let v: serde_json::Value = serde_json::from_str(&r.stdout).unwrap();
     assert_eq!(v["mode"], "pipeline");
@@ -257,7 +256,12 @@ fn eval_reports_metrics_on_a_synthetic_test_split() {
     // has exact evidence and must land near the truth whatever the tiny network
     // predicted; its note says that it is a diagnostic.
     let guided_pa = v["guided"]["pa_mpjpe_mm"].as_f64().unwrap();
-    let r = pipeline_eval(&["--oracle", "2d,world,no-dense"]);
+    let r = eval_two(&[
+        "--landmark-regressor",
+        s(&reg),
+        "--oracle",
+        "2d,world,no-dense",
+    ]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let o: serde_json::Value = serde_json::from_str(&r.stdout).unwrap();
     let oracle_pa = o["guided"]["pa_mpjpe_mm"].as_f64().unwrap();
@@ -287,19 +291,7 @@ fn eval_reports_metrics_on_a_synthetic_test_split() {
     // Each sample's own crop (the comparison path): no detection statistics, every
     // sample scored, no guided fit (it needs the landmarks).
     let rows = d.path().join("rows.jsonl");
-    let r = run(&[
-        "eval",
-        "--data",
-        s(&data),
-        "--weights",
-        s(&w),
-        "--json",
-        "--limit",
-        "2",
-        "--no-pose-model",
-        "--per-sample",
-        s(&rows),
-    ]);
+    let r = eval_two(&["--no-pose-model", "--per-sample", s(&rows)]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let v: serde_json::Value = serde_json::from_str(&r.stdout).unwrap();
     assert_eq!(v["mode"], "own_crop");

@@ -32,11 +32,11 @@ import numpy as np
 import torch
 from PIL import Image
 from safetensors.numpy import load_file as load_np
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 
 # The network (one definition, shared with the CPU benchmark): tools/bench/densebody_torch.py.
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "bench"))
-from densebody_torch import ARCHITECTURE, DenseBody  # noqa: E402
+from densebody_torch import ARCHITECTURE, open_weights  # noqa: E402
 
 
 def read_metadata(path):
@@ -225,12 +225,10 @@ def main():
     dev = torch.device(args.device)
     torch.backends.cudnn.benchmark = True
 
-    meta = read_metadata(args.init)
-    if meta.get("architecture") != ARCHITECTURE:
-        raise SystemExit(f"{args.init}: architecture {meta.get('architecture')!r}, expected {ARCHITECTURE}")
+    # Built for the file (its first conv's channels, its upsampling), architecture checked.
+    net, meta = open_weights(args.init)
     kind = meta.get("input_kind", "rgb")
-    channels = {"rgb": 3, "rgb+pose": 21, "pose": 18}.get(kind)
-    if channels is None:
+    if kind not in ("rgb", "rgb+pose", "pose"):
         raise SystemExit(f"{args.init}: input_kind {kind!r} is not rgb, rgb+pose or pose")
     if args.rgb_dropout and kind != "rgb+pose":
         raise SystemExit(f"--rgb-dropout needs rgb+pose weights, {args.init} is {kind}")
@@ -239,9 +237,6 @@ def main():
     if int(mask_meta["resolution"]) != res or mask_meta["uv_layout"] != meta.get("uv_layout"):
         raise SystemExit(f"{args.masks}: masks for {mask_meta['resolution']}^2 {mask_meta['uv_layout']}, weights are {res}^2 {meta.get('uv_layout')}")
 
-    net = DenseBody(in_channels=channels)
-    state = {k: (v.float() if v.is_floating_point() else v) for k, v in load_file(args.init).items()}
-    net.load_state_dict(state, strict=True)
     net = net.to(dev).to(memory_format=torch.channels_last)
     loss_fn = MapLoss(load_np(args.masks), args.tv_lambda, dev, args.depth_weight)
     opt = torch.optim.Adam(net.parameters(), lr=args.lr)
@@ -308,7 +303,7 @@ def main():
         "amp": "bf16" if amp else "off",
     }
     out_meta = {
-        "architecture": ARCHITECTURE, "resolution": str(res), "upsample": "nearest",
+        "architecture": ARCHITECTURE, "resolution": str(res), "upsample": meta.get("upsample", "nearest"),
         "layout": "pytorch-state-dict", "uv_layout": meta.get("uv_layout", ""),
         "body_model": meta.get("body_model", ""), "steps": str(step), "images_seen": str(images),
         "train_wall_s": f"{wall:.0f}", "input": meta.get("input", ""), "input_kind": kind,
