@@ -203,3 +203,45 @@ fn conditioned_weights_need_and_get_the_pose_evidence() {
         }
     }
 }
+
+#[test]
+fn a_person_cut_off_at_the_waist_gets_legs_below_the_photo() {
+    // The example photo's top 55 %: head to hips. The legs are not in the photo,
+    // so the network's map says nothing of them; the landmark model's guess puts
+    // them below the frame, and the avatar's legs must follow it there, not fold
+    // up into the photo.
+    let d = tempfile::tempdir().unwrap();
+    let full = image::open(root().join("examples/person.png"))
+        .unwrap()
+        .to_rgb8();
+    let (w, h) = full.dimensions();
+    let cut_h = h * 55 / 100;
+    let upper = image::imageops::crop_imm(&full, 0, 0, w, cut_h).to_image();
+    let photo = d.path().join("upper.png");
+    upper.save(&photo).unwrap();
+    let json = d.path().join("upper.json");
+    let r = run(&["reconstruct", s(&photo), "-o", s(&json), "--json"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("only part of the person is in the photo"),
+        "{}",
+        r.stderr
+    );
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let seen = &v["person"]["joints_seen"];
+    assert_eq!(seen["left_ankle"], false, "{seen}");
+    assert_eq!(seen["left_shoulder"], true, "{seen}");
+    let y = |joint: &str| v["joints_2d"][joint][1].as_f64().unwrap();
+    for side in ["left", "right"] {
+        let (hip, knee, ankle) = (
+            y(&format!("{side}_hip")),
+            y(&format!("{side}_knee")),
+            y(&format!("{side}_ankle")),
+        );
+        assert!(hip < f64::from(cut_h), "{side} hip {hip} in the photo");
+        assert!(
+            knee > hip && ankle > knee && ankle > f64::from(cut_h),
+            "{side} leg: hip {hip}, knee {knee}, ankle {ankle}, photo height {cut_h}"
+        );
+    }
+}

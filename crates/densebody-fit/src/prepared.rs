@@ -182,6 +182,35 @@ impl<'a> FitModel<'a> {
         self.parents.len()
     }
 
+    /// Per vertex, whether it moves with one of the SMPL-24 joints `smpl24` (given
+    /// by index, `SMPL24_NAMES` order) or a joint below it: its dominant skinning
+    /// joint is that joint or one of its descendants. `vertices_below(&[1])` is the
+    /// left leg from the hip down. A joint that is a blend of rig joints counts as
+    /// its largest term.
+    pub fn vertices_below(&self, smpl24: &[usize]) -> Result<Vec<bool>, FitError> {
+        let terms = &self.model.smpl24.terms;
+        let roots = smpl24
+            .iter()
+            .map(|&j| {
+                terms
+                    .get(j)
+                    .and_then(|t| t.iter().max_by(|a, b| a.1.total_cmp(&b.1)))
+                    .map(|&(r, _)| r as u16)
+                    .ok_or_else(|| {
+                        FitError::Input(format!(
+                            "SMPL-24 joint {j} is not defined on this model ({} are)",
+                            terms.len()
+                        ))
+                    })
+            })
+            .collect::<Result<Vec<u16>, FitError>>()?;
+        Ok(self
+            .dominant
+            .iter()
+            .map(|&(d, _)| self.chains[d as usize].iter().any(|j| roots.contains(j)))
+            .collect())
+    }
+
     pub(crate) fn influences(&self, v: usize) -> &[(u16, f32)] {
         self.skin.influences(v)
     }

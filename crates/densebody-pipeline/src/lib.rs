@@ -82,6 +82,18 @@ pub struct PersonInfo {
     pub score: f32,
 }
 
+/// The keypoint-guided fit's inputs for one person ([`Pipeline::guided_evidence`]).
+#[derive(Debug, Clone)]
+pub struct GuidedEvidence {
+    /// The landmarks in the crop's map frame, with the fit's confidences.
+    pub keypoints: densebody_fit::Keypoints,
+    /// Per-vertex confidences of the dense term (None: all 1). The term keeps its
+    /// weight: the vertices left share it (measured on cut-off real photos, that
+    /// keeps the torso on the network's map where a share scaled down let the
+    /// guesses of the limbs outside tilt it).
+    pub dense_confidence: Option<Vec<f32>>,
+}
+
 /// What one reconstruction produced, besides its files.
 #[derive(Debug, Clone)]
 pub struct Outcome {
@@ -344,6 +356,39 @@ impl Pipeline {
         self.predictor.input()
     }
 
+    /// What the keypoint-guided fit gets for a person with `landmarks` (and their
+    /// `seen` flags and `world` landmarks) in a `width` x `height` photo, the
+    /// network having seen `crop`: the keypoints ([`people::fit_keypoints`]) and
+    /// the dense term's per-vertex confidences, 0 on the parts of the body outside
+    /// the photo ([`people::parts_outside`]), where the network's map shows
+    /// nothing and the landmark model's guess and the pose prior decide.
+    pub fn guided_evidence(
+        &self,
+        landmarks: &[densebody_pose::Landmark],
+        seen: &[bool; densebody_pose::NUM_LANDMARKS],
+        world: &[[f32; 3]],
+        crop: &CropBox,
+        width: u32,
+        height: u32,
+    ) -> Result<GuidedEvidence> {
+        let keypoints = people::fit_keypoints(landmarks, seen, world, crop, width, height);
+        let parts = people::parts_outside(landmarks, width, height);
+        if parts.is_empty() {
+            return Ok(GuidedEvidence {
+                keypoints,
+                dense_confidence: None,
+            });
+        }
+        let below = self
+            .fit_model
+            .vertices_below(&parts)
+            .map_err(|e| PipelineError::failed("the body parts outside the photo", e))?;
+        Ok(GuidedEvidence {
+            keypoints,
+            dense_confidence: Some(below.iter().map(|&b| if b { 0.0 } else { 1.0 }).collect()),
+        })
+    }
+
     /// The evidence of `person` for the crop `crop`, when the network takes it.
     pub fn evidence_for(
         &self,
@@ -485,7 +530,7 @@ impl Pipeline {
         let outside = people::outside_photo(person, w, h);
         if !outside.is_empty() {
             warnings.push(format!(
-                "only part of the person is in the photo ({} not in it): unseen limbs take the prior's pose",
+                "only part of the person is in the photo ({} not in it): the limbs outside it are guessed",
                 outside.join(", ")
             ));
         }
@@ -579,32 +624,37 @@ impl Pipeline {
         let t = std::time::Instant::now();
         let fitted = match (person, &self.guide) {
             (Some(p), Some(g)) => {
-                let kp = keypoints_in_crop(&p.landmarks, &p.seen, &p.world, &crop);
+                let (w, h) = photo.rgb.dimensions();
+                let ev = self.guided_evidence(&p.landmarks, &p.seen, &p.world, &crop, w, h)?;
                 let opts = g.options();
                 densebody_fit::fit_guided(
                     &self.fit_model,
                     &g.regressor,
-                    Some((&targets, None)),
-                    &kp,
+                    Some((&targets, ev.dense_confidence.as_deref())),
+                    &ev.keypoints,
                     &opts,
                 )
                 .map(|g| {
-                    // Map-frame units to photo pixels: half the crop side per unit.
+                    // Map-frame units to photo pixels: half the crop side per unit. Only
+                    // the seen landmarks count: the fit also holds the guesses outside
+                    // the photo, weakly, but those are no measurement.
                     let to_px = crop.w / 2.0;
-                    let px = f64::from(g.reprojection_median) * to_px;
-                    let errors: Vec<f64> = g
+                    let mut errors: Vec<f64> = g
                         .reprojection
                         .iter()
-                        .flatten()
-                        .map(|&e| f64::from(e) * to_px)
+                        .zip(&p.seen)
+                        .filter_map(|(e, &seen)| e.filter(|_| seen))
+                        .map(|e| f64::from(e) * to_px)
                         .collect();
+                    errors.sort_by(f64::total_cmp);
+                    let px = errors.get(errors.len() / 2).copied();
                     let h = p.body_box[3];
                     let share = |f: f64| {
                         let n = errors.iter().filter(|&&e| e <= f * h).count();
                         n as f64 / errors.len() as f64
                     };
                     let pck = (!errors.is_empty() && h > 0.0).then(|| [share(0.05), share(0.1)]);
-                    (g.fit, Some(px), pck)
+                    (g.fit, px, pck)
                 })
             }
             _ => densebody_fit::fit_vertices_prepared(

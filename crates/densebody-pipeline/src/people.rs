@@ -68,18 +68,57 @@ pub fn joints_seen(seen: &[bool; NUM_LANDMARKS]) -> [bool; 24] {
 /// The main body landmarks (shoulders, elbows, wrists, hips, knees, ankles).
 const MAIN: [usize; 12] = [11, 12, 13, 14, 15, 16, 23, 24, 25, 26, 27, 28];
 
+/// Whether a landmark lies outside a `width` x `height` photo (the landmark model
+/// places points beyond the frame too; a non-finite one counts as outside).
+fn off_photo(l: &Landmark, width: u32, height: u32) -> bool {
+    let (w, h) = (width as f32, height as f32);
+    !(l.x >= 0.0 && l.y >= 0.0 && l.x < w && l.y < h)
+}
+
 /// Names of the main body landmarks outside the photo (or that the model says
 /// are not in it): a person cut off by the frame. Self-occlusion (a far arm in a
 /// side view) is not counted: the landmark model still places those points.
 pub fn outside_photo(person: &Person, width: u32, height: u32) -> Vec<&'static str> {
-    let (w, h) = (width as f32, height as f32);
     MAIN.iter()
         .filter(|&&i| {
-            person.landmarks.get(i).is_some_and(|l| {
-                l.presence < SEEN || l.x < 0.0 || l.y < 0.0 || l.x >= w || l.y >= h
-            })
+            person
+                .landmarks
+                .get(i)
+                .is_some_and(|l| l.presence < SEEN || off_photo(l, width, height))
         })
         .map(|&i| densebody_pose::LANDMARK_NAMES[i])
+        .collect()
+}
+
+/// The limbs: (SMPL-24 root joint, SMPL-24 middle joint, the middle joint's
+/// landmark, the end's landmark). Legs: hip, knee; knee, ankle. Arms: shoulder,
+/// elbow; elbow, wrist.
+const LIMBS: [(usize, usize, usize, usize); 4] = [
+    (1, 4, 25, 27),
+    (2, 5, 26, 28),
+    (16, 18, 13, 15),
+    (17, 19, 14, 16),
+];
+
+/// The parts of the body outside the photo, as the SMPL-24 joints they hang from
+/// (see `FitModel::vertices_below`): a limb whose middle landmark (knee, elbow)
+/// lies outside hangs from its root joint (hip, shoulder), else one whose end
+/// (ankle, wrist) lies outside hangs from its middle joint. Nothing of those parts
+/// is in the photo, so nothing there is evidence. Position decides, not the
+/// model's presence score: a hand hidden behind an object is still in the photo.
+pub fn parts_outside(landmarks: &[Landmark], width: u32, height: u32) -> Vec<usize> {
+    let out = |i: usize| landmarks.get(i).is_none_or(|l| off_photo(l, width, height));
+    LIMBS
+        .iter()
+        .filter_map(|&(root, middle, mid_lm, end_lm)| {
+            if out(mid_lm) {
+                Some(root)
+            } else if out(end_lm) {
+                Some(middle)
+            } else {
+                None
+            }
+        })
         .collect()
 }
 
@@ -216,6 +255,31 @@ pub fn keypoints_in_crop(
     }
 }
 
+/// The fit's confidence of a landmark outside the photo. The landmark model still
+/// guesses where such points are (a seated person cut off at the waist gets legs
+/// below the frame); weakly held, the guess keeps unseen limbs out of the photo,
+/// where nothing of them shows, and near a body-like pose.
+pub const OUTSIDE_CONFIDENCE: f32 = 0.3;
+
+/// [`keypoints_in_crop`] for the guided fit: landmarks that are not seen because
+/// they lie outside the `width` x `height` photo count with [`OUTSIDE_CONFIDENCE`].
+pub fn fit_keypoints(
+    landmarks: &[Landmark],
+    seen: &[bool; NUM_LANDMARKS],
+    world: &[[f32; 3]],
+    crop: &CropBox,
+    width: u32,
+    height: u32,
+) -> densebody_fit::Keypoints {
+    let mut kp = keypoints_in_crop(landmarks, seen, world, crop);
+    for (i, l) in landmarks.iter().enumerate().take(NUM_LANDMARKS) {
+        if !seen[i] && off_photo(l, width, height) && l.x.is_finite() && l.y.is_finite() {
+            kp.confidence[i] = OUTSIDE_CONFIDENCE;
+        }
+    }
+    kp
+}
+
 /// The pose model's evidence for a network that takes it, in the crop's frame: the
 /// landmarks and confidences of [`keypoints_in_crop`], the person mask sampled at the
 /// centres of a `side` x `side` grid over the crop. The same drawing code
@@ -308,5 +372,80 @@ mod tests {
         assert!(keypoints_in_crop(&landmarks, &seen, &world[..3], &crop)
             .world
             .is_none());
+    }
+
+    /// A standing body in a 100 x 100 photo: landmarks at y = 10 (head) .. 90
+    /// (ankles), all visible.
+    fn standing() -> Vec<Landmark> {
+        let mut l = vec![
+            Landmark {
+                x: 50.0,
+                y: 10.0,
+                z: 0.0,
+                visibility: 0.9,
+                presence: 0.9,
+            };
+            NUM_LANDMARKS
+        ];
+        for (i, y) in [
+            (11, 30.0),
+            (13, 45.0),
+            (15, 55.0),
+            (23, 55.0),
+            (25, 72.0),
+            (27, 90.0),
+        ] {
+            l[i].y = y;
+            l[i + 1].y = y;
+        }
+        l
+    }
+
+    #[test]
+    fn parts_outside_are_the_limbs_past_the_frame() {
+        let mut l = standing();
+        assert!(parts_outside(&l, 100, 100).is_empty(), "all in");
+        // Cut at the knees: the left knee (25) inside, both ankles outside; the
+        // right knee (26) outside too.
+        l[27].y = 120.0;
+        l[28].y = 120.0;
+        l[26].y = 101.0;
+        assert_eq!(parts_outside(&l, 100, 100), [4, 2], "left shin, right leg");
+        // A hidden hand (low presence, in the photo) is not outside; one past the
+        // left edge is (the left forearm, below the elbow 18), as is a NaN elbow
+        // (the right arm from the shoulder 17).
+        l[15].presence = 0.01;
+        assert_eq!(parts_outside(&l, 100, 100), [4, 2]);
+        l[15].x = -3.0;
+        l[14].y = f32::NAN;
+        assert_eq!(parts_outside(&l, 100, 100), [4, 2, 18, 17]);
+        // Fewer landmarks than 33: the missing ones count as outside.
+        assert_eq!(parts_outside(&l[..20], 100, 100), [1, 2, 18, 17]);
+    }
+
+    #[test]
+    fn fit_keypoints_hold_the_guesses_outside_the_photo_weakly() {
+        let mut l = standing();
+        l[27].y = 130.0;
+        l[28].y = f32::NAN;
+        l[13].visibility = 0.1;
+        let mut seen = [true; NUM_LANDMARKS];
+        for i in [13, 27, 28] {
+            seen[i] = false;
+        }
+        let crop = CropBox {
+            x: 0.0,
+            y: 0.0,
+            w: 200.0,
+            h: 200.0,
+        };
+        let kp = fit_keypoints(&l, &seen, &[], &crop, 100, 100);
+        assert_eq!(kp.confidence[27], OUTSIDE_CONFIDENCE, "below the photo");
+        assert_eq!(kp.confidence[28], 0.0, "no position");
+        assert_eq!(kp.confidence[13], 0.0, "unseen inside the photo");
+        assert_eq!(kp.confidence[25], 0.9, "seen");
+        assert_eq!(kp.points_2d[27], [-0.5, 0.3]);
+        // The network's evidence is not affected.
+        assert_eq!(keypoints_in_crop(&l, &seen, &[], &crop).confidence[27], 0.0);
     }
 }

@@ -49,10 +49,36 @@ pub struct Mark {
     pub seen: bool,
 }
 
-/// Draws the preview of a fit over `photo`. `points` are map-frame x, y of the
+/// The side view's background, the body's fill in it, and the camera marker.
+const SIDE_BACKGROUND: Rgb<u8> = Rgb([48, 48, 48]);
+const SIDE_FILL: Rgb<u8> = Rgb([110, 110, 110]);
+const CAMERA: Rgb<u8> = Rgb([255, 255, 255]);
+/// Bones of the body's right side (its left side uses [`BONE`]), so that the
+/// photo and the side view can be matched limb by limb.
+const BONE_RIGHT: Rgb<u8> = Rgb([255, 60, 200]);
+/// The side view is the body's depth range plus this margin on either side (a
+/// fraction of the range), but at least [`SIDE_MIN`] and at most [`SIDE_MAX`] of
+/// the photo's height wide.
+const SIDE_MARGIN: f64 = 0.1;
+const SIDE_MIN: f64 = 0.3;
+const SIDE_MAX: f64 = 1.5;
+/// The canvas extends at most this many photo heights above and below the photo
+/// for a body that reaches out of it.
+const MAX_OVERHANG: f64 = 1.0;
+
+/// SMPL-24 joints of the body's right side (hip, knee, ankle, foot, collar,
+/// shoulder, elbow, wrist, hand).
+const RIGHT_JOINTS: [usize; 9] = [2, 5, 8, 11, 14, 17, 19, 21, 23];
+
+/// Draws the preview of a fit over `photo`. `points` are map-frame x, y, z of the
 /// posed vertices, `joints` of the SMPL-24 joints; `crop` maps them to the photo.
 /// `landmarks` (photo pixels, BlazePose order) are the pose model's evidence,
 /// drawn beside the fitted skeleton.
+///
+/// Right of the photo, a side view of the same body at the same scale shows
+/// what the photo cannot: depth. The camera (white triangle) is on the panel's
+/// left edge looking right, so a limb drawn left of the torso reaches towards the
+/// camera. Heights match the photo's rows.
 pub fn draw_preview(
     photo: &RgbImage,
     faces: &[[u32; 3]],
@@ -63,7 +89,7 @@ pub fn draw_preview(
 ) -> RgbImage {
     let (w, h) = photo.dimensions();
     let scale = (f64::from(MAX_SIDE) / f64::from(w.max(h))).min(1.0);
-    let mut img = if scale < 1.0 {
+    let front = if scale < 1.0 {
         let (pw, ph) = (
             ((f64::from(w) * scale).round() as u32).max(1),
             ((f64::from(h) * scale).round() as u32).max(1),
@@ -72,49 +98,82 @@ pub fn draw_preview(
     } else {
         photo.clone()
     };
-    let (pw, ph) = img.dimensions();
-    let to_px = |p: &[f32; 3]| {
+    let (pw, ph) = front.dimensions();
+    let photo_px = |p: &[f32; 3]| {
         let (x, y) = crop.norm_to_image(f64::from(p[0]), f64::from(p[1]));
         (x * scale, y * scale)
     };
+    // The canvas reaches above or below the photo as far as the body does (parts
+    // outside the photo stay in view), up to MAX_OVERHANG photo heights each way.
+    let (y_lo, y_hi) = finite_range(points.iter().map(|p| photo_px(p).1));
+    let margin = f64::from(ph) * 0.02;
+    let overhang = f64::from(ph) * MAX_OVERHANG;
+    let top = (y_lo - margin).clamp(-overhang, 0.0).floor();
+    let bottom = (y_hi + margin)
+        .clamp(f64::from(ph), f64::from(ph) + overhang)
+        .ceil();
+    let (oy, canvas_h) = ((-top) as u32, (bottom - top) as u32);
+
+    // Side view: the panel's x is depth, at the photo's pixels per map unit,
+    // centred on the body's depth range; its y is the photo's.
+    let px_per_unit = 0.5 * crop.w * scale;
+    let (z0, z1) = finite_range(points.iter().chain(joints).map(|p| f64::from(p[2])));
+    let (z_mid, range_px) = if z0 <= z1 {
+        (0.5 * (z0 + z1), (z1 - z0) * px_per_unit)
+    } else {
+        (0.0, 0.0)
+    };
+    let side_w = (range_px * (1.0 + 2.0 * SIDE_MARGIN))
+        .clamp(f64::from(ph) * SIDE_MIN, f64::from(ph) * SIDE_MAX)
+        .round()
+        .max(16.0) as u32;
+    let mut img = RgbImage::from_pixel(pw + side_w, canvas_h, SIDE_BACKGROUND);
+    image::imageops::replace(&mut img, &front, 0, i64::from(oy));
+
+    let to_px = |p: &[f32; 3]| {
+        let (x, y) = photo_px(p);
+        (x, y + f64::from(oy))
+    };
     let projected: Vec<(f64, f64)> = points.iter().map(to_px).collect();
-    // Silhouette mask of the projected mesh, then its boundary pixels are the outline.
-    let mut mask = vec![false; (pw * ph) as usize];
-    for f in faces {
-        let (Some(a), Some(b), Some(c)) = (
-            projected.get(f[0] as usize),
-            projected.get(f[1] as usize),
-            projected.get(f[2] as usize),
-        ) else {
-            continue;
-        };
-        fill_triangle(&mut mask, pw, ph, *a, *b, *c);
-    }
-    for y in 0..ph {
-        for x in 0..pw {
-            if !mask[(y * pw + x) as usize] {
-                continue;
-            }
-            let edge = x == 0 || y == 0 || x + 1 == pw || y + 1 == ph || {
-                let i = (y * pw + x) as usize;
-                !mask[i - 1] || !mask[i + 1] || !mask[i - pw as usize] || !mask[i + pw as usize]
-            };
-            if edge {
-                img.put_pixel(x, y, OUTLINE);
-            }
+    let mask = silhouette(faces, &projected, pw, canvas_h);
+    draw_outline(&mut img, &mask, pw, canvas_h, 0);
+
+    let to_side = |p: &[f32; 3]| {
+        let (_, y) = to_px(p);
+        (
+            f64::from(side_w) * 0.5 + (f64::from(p[2]) - z_mid) * px_per_unit,
+            y,
+        )
+    };
+    let side: Vec<(f64, f64)> = points.iter().map(to_side).collect();
+    let side_mask = silhouette(faces, &side, side_w, canvas_h);
+    for (i, &inside) in side_mask.iter().enumerate() {
+        if inside {
+            let (x, y) = (i as u32 % side_w, i as u32 / side_w);
+            img.put_pixel(pw + x, y, SIDE_FILL);
         }
     }
-    let jp: Vec<(f64, f64)> = joints.iter().map(to_px).collect();
+    draw_outline(&mut img, &side_mask, side_w, canvas_h, pw);
     let radius = (f64::from(pw.max(ph)) / 200.0).max(2.0);
-    for (j, parent) in densebody_body::SMPL24_PARENTS.iter().enumerate() {
-        if let (Some(a), Some(b)) = (jp.get(j), parent.and_then(|p| jp.get(p))) {
-            draw_line(&mut img, *a, *b, BONE);
-        }
+    draw_camera(&mut img, pw, oy + ph / 2, radius * 3.0);
+
+    let jp: Vec<(f64, f64)> = joints.iter().map(to_px).collect();
+    let js: Vec<(f64, f64)> = joints
+        .iter()
+        .map(|p| {
+            let (x, y) = to_side(p);
+            (x + f64::from(pw), y)
+        })
+        .collect();
+    for view in [&jp, &js] {
+        draw_skeleton(&mut img, view, radius);
     }
-    for p in &jp {
-        draw_disc(&mut img, *p, radius, JOINT);
-    }
-    let lp = |m: &Mark| (f64::from(m.x) * scale, f64::from(m.y) * scale);
+    let lp = |m: &Mark| {
+        (
+            f64::from(m.x) * scale,
+            f64::from(m.y) * scale + f64::from(oy),
+        )
+    };
     for &(a, b) in &LANDMARK_BONES {
         if let (Some(a), Some(b)) = (landmarks.get(a), landmarks.get(b)) {
             if a.seen && b.seen {
@@ -127,6 +186,85 @@ pub fn draw_preview(
         draw_disc(&mut img, lp(m), radius * 0.7, c);
     }
     img
+}
+
+/// The smallest and largest finite value ((MAX, MIN) when there is none).
+fn finite_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    values
+        .filter(|v| v.is_finite())
+        .fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)))
+}
+
+/// Which pixels of a `w` x `h` image the triangles `faces` of the projected
+/// points cover.
+fn silhouette(faces: &[[u32; 3]], projected: &[(f64, f64)], w: u32, h: u32) -> Vec<bool> {
+    let mut mask = vec![false; (w * h) as usize];
+    for f in faces {
+        let (Some(a), Some(b), Some(c)) = (
+            projected.get(f[0] as usize),
+            projected.get(f[1] as usize),
+            projected.get(f[2] as usize),
+        ) else {
+            continue;
+        };
+        fill_triangle(&mut mask, w, h, *a, *b, *c);
+    }
+    mask
+}
+
+/// Draws the boundary pixels of `mask` (`w` x `h`) into `img`, `x0` pixels right.
+fn draw_outline(img: &mut RgbImage, mask: &[bool], w: u32, h: u32, x0: u32) {
+    for y in 0..h {
+        for x in 0..w {
+            let i = (y * w + x) as usize;
+            if !mask[i] {
+                continue;
+            }
+            let edge = x == 0
+                || y == 0
+                || x + 1 == w
+                || y + 1 == h
+                || !mask[i - 1]
+                || !mask[i + 1]
+                || !mask[i - w as usize]
+                || !mask[i + w as usize];
+            if edge {
+                img.put_pixel(x0 + x, y, OUTLINE);
+            }
+        }
+    }
+}
+
+/// The SMPL-24 bones (the body's right side in [`BONE_RIGHT`]) and joints.
+fn draw_skeleton(img: &mut RgbImage, joints: &[(f64, f64)], radius: f64) {
+    for (j, parent) in densebody_body::SMPL24_PARENTS.iter().enumerate() {
+        if let (Some(a), Some(b)) = (joints.get(j), parent.and_then(|p| joints.get(p))) {
+            let c = if RIGHT_JOINTS.contains(&j) {
+                BONE_RIGHT
+            } else {
+                BONE
+            };
+            draw_line(img, *a, *b, c);
+        }
+    }
+    for p in joints {
+        draw_disc(img, *p, radius, JOINT);
+    }
+}
+
+/// A triangle on the side view's left edge at row `cy` (the photo's middle),
+/// pointing right (the camera's viewing direction).
+fn draw_camera(img: &mut RgbImage, x0: u32, cy: u32, size: f64) {
+    let cy = f64::from(cy);
+    let ri = size.ceil() as i64;
+    for dx in 0..=ri {
+        let half = size * 0.6 * (1.0 - dx as f64 / size);
+        for dy in -(half.ceil() as i64)..=(half.ceil() as i64) {
+            if (dy as f64).abs() <= half {
+                put(img, f64::from(x0) + 1.0 + dx as f64, cy + dy as f64, CAMERA);
+            }
+        }
+    }
 }
 
 /// Writes the preview PNG (temp file + rename).
@@ -289,6 +427,66 @@ mod tests {
                 seen: true,
             }],
         );
-        assert_eq!(img.dimensions(), (2048, 512));
+        // The photo at 2048 x 512, the side view beside it: no depth range, so its
+        // narrowest, 0.3 x 512. The body reaches to row 1536, far below the photo:
+        // the canvas grows by one photo height at most.
+        assert_eq!(img.dimensions(), (2048 + 154, 1024));
+    }
+
+    #[test]
+    fn side_view_shows_depth_with_the_camera_on_its_left() {
+        let photo = RgbImage::from_pixel(100, 100, Rgb([0, 0, 0]));
+        let crop = CropBox {
+            x: 0.0,
+            y: 0.0,
+            w: 100.0,
+            h: 100.0,
+        };
+        // A narrow vertical sheet turned 45 degrees about the vertical (the torso)
+        // ...
+        let pts = [
+            [-0.1, -0.6, -0.1],
+            [0.1, -0.6, 0.1],
+            [0.1, 0.6, 0.1],
+            [-0.1, 0.6, -0.1],
+        ];
+        let faces = [[0, 1, 2], [0, 2, 3]];
+        // ... the pelvis at its centre, the right elbow (19) and wrist (21) reaching
+        // towards the camera, the left wrist (20) away from it (values exact in
+        // binary, so that pixel rows do not round across a boundary).
+        let mut joints = vec![[0.0f32, 0.0, 0.0]; 24];
+        joints[19] = [0.0, -0.25, -0.25];
+        joints[21] = [0.0, -0.25, -0.5];
+        joints[20] = [0.0, 0.25, 0.5];
+        let img = draw_preview(&photo, &faces, &pts, &joints, &crop, &[]);
+        // 50 px per map unit: the depth range -0.5..0.5 is 50 px, the panel 60 px
+        // (10 % margins), centred on it.
+        assert_eq!(img.dimensions(), (160, 100));
+        let (x0, mid) = (100u32, 130.0f64);
+        let at = |z: f64| (mid + z * 50.0) as u32;
+        assert_eq!(*img.get_pixel(at(0.0), 50), JOINT, "pelvis at the centre");
+        assert_eq!(
+            *img.get_pixel(at(-0.5), 37),
+            JOINT,
+            "right wrist nearer the camera"
+        );
+        assert_eq!(*img.get_pixel(at(0.5), 62), JOINT, "left wrist farther");
+        // Elbow to wrist is a right-side bone; its middle at z -0.375, row 37.
+        assert_eq!(*img.get_pixel(at(-0.375), 37), BONE_RIGHT, "right forearm");
+        // The sheet from the side: depth -0.1..0.1, filled, outlined.
+        assert_eq!(
+            *img.get_pixel(at(-0.1), 30),
+            OUTLINE,
+            "the sheet's near edge"
+        );
+        assert_eq!(*img.get_pixel(at(0.0), 30), SIDE_FILL, "the sheet's inside");
+        assert_eq!(*img.get_pixel(x0 + 5, 90), SIDE_BACKGROUND, "background");
+        assert_eq!(
+            *img.get_pixel(x0 + 2, 50),
+            CAMERA,
+            "camera on the left edge"
+        );
+        // The front view is unchanged by the panel: the sheet's outline at x 45.
+        assert_eq!(*img.get_pixel(45, 30), OUTLINE, "front outline");
     }
 }

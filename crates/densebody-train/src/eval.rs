@@ -19,8 +19,8 @@ use densebody_fit::{
 use densebody_net::{DenseBodyNet, Tensor};
 use densebody_pipeline::flip::{self, average_views, view_image, View};
 use densebody_pipeline::{
-    guided_options, keypoints_in_crop, PoseModelChoice, GUIDED_DENSE_WEIGHT,
-    GUIDED_LANDMARK_WEIGHT, POSE_PRIOR_FILE, REGRESSOR_FILE as LANDMARK_REGRESSOR_FILE,
+    guided_options, GuidedEvidence, PoseModelChoice, GUIDED_DENSE_WEIGHT, GUIDED_LANDMARK_WEIGHT,
+    POSE_PRIOR_FILE, REGRESSOR_FILE as LANDMARK_REGRESSOR_FILE,
 };
 use densebody_synth::{sample_crop_frame, Sample, ShardReader};
 use densebody_uvmap::{CropFrame, UvMapper};
@@ -364,12 +364,11 @@ pub fn evaluate(opts: &EvalOptions, progress: EvalProgress<'_>) -> Result<EvalRe
                     *totals.seconds.entry("network").or_default() += d.network_s;
                     pstats.add(&s, &d);
                     let frame = detected_frame(&s, d.crop)?;
-                    let keypoints =
-                        keypoints_in_crop(&d.person.landmarks, &d.seen, &d.person.world, &d.crop);
                     let pred = Prediction {
                         map: &d.map,
                         frame,
-                        keypoints: Some(keypoints),
+                        keypoints: Some(d.guided.keypoints.clone()),
+                        guided: Some(&d.guided),
                     };
                     scorer.score(i, &s, Some(pred), &mut totals)?;
                 }
@@ -405,6 +404,7 @@ pub fn evaluate(opts: &EvalOptions, progress: EvalProgress<'_>) -> Result<EvalRe
                     map,
                     frame,
                     keypoints: None,
+                    guided: None,
                 };
                 scorer.score(i, s, Some(pred), &mut totals)?;
                 i += 1;
@@ -645,6 +645,9 @@ struct Prediction<'a> {
     frame: CropFrame,
     /// The pose model's landmarks in that crop's map frame (pipeline mode).
     keypoints: Option<Keypoints>,
+    /// The guided fit's dense confidences, as `reconstruct` has them (pipeline
+    /// mode; its keypoints are `keypoints`).
+    guided: Option<&'a GuidedEvidence>,
 }
 
 /// Running sums of the report.
@@ -839,7 +842,8 @@ impl Scorer<'_> {
         // its result leaves it through the crop frame like the network's vertices.
         let t_guided = Instant::now();
         let kp = self.oracle.apply(kp.clone(), reg, &p.frame, gt_v)?;
-        let dense = (!self.oracle.no_dense).then_some((&map_v[..], None));
+        let confidence = p.guided.and_then(|g| g.dense_confidence.as_deref());
+        let dense = (!self.oracle.no_dense).then_some((&map_v[..], confidence));
         match fit_guided(fm, reg, dense, &kp, gopts) {
             Ok(g) => {
                 let v = p.frame.points_from_map(&g.fit.vertices_input);

@@ -21,8 +21,8 @@ use densebody_fit::{Keypoints, LandmarkRegressor};
 use densebody_net::DenseBodyNet;
 use densebody_photo::{CropBox, Photo};
 use densebody_pipeline::{
-    framing, people, NetPredictor, PersonChoice, Pipeline, PipelineError, PoseModelChoice,
-    Predictor,
+    framing, people, GuidedEvidence, NetPredictor, PersonChoice, Pipeline, PipelineError,
+    PoseModelChoice, Predictor,
 };
 use densebody_synth::{sample_crop_frame, Sample};
 use densebody_uvmap::CropFrame;
@@ -87,10 +87,9 @@ pub struct Detected {
     pub crop: CropBox,
     /// The network's map of that crop (flip-averaged as the pipeline does).
     pub map: Vec<f32>,
-    /// The person the crop is around (the largest).
-    pub person: densebody_pose::Person,
-    /// Whether each of the person's landmarks was seen (the pipeline's test).
-    pub seen: [bool; densebody_pose::NUM_LANDMARKS],
+    /// The guided fit's inputs, as `reconstruct` makes them
+    /// (`Pipeline::guided_evidence`).
+    pub guided: GuidedEvidence,
     /// How many people were found.
     pub people: usize,
     /// Seconds spent in the pose model and in the network.
@@ -182,11 +181,14 @@ impl PoseStage {
             .predict(&crop_rgb, evidence.as_ref())
             .map_err(fail)?;
         let network_s = t1.elapsed().as_secs_f64();
+        let guided = self
+            .pipeline
+            .guided_evidence(&person.landmarks, &seen, &person.world, &crop, w, h)
+            .map_err(fail)?;
         Ok(Ok(Detected {
             crop,
             map,
-            person: person.clone(),
-            seen,
+            guided,
             people: found.len(),
             pose_s,
             network_s,
