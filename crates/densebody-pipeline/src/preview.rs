@@ -127,16 +127,20 @@ pub fn draw_preview(
         .clamp(f64::from(ph) * SIDE_MIN, f64::from(ph) * SIDE_MAX)
         .round()
         .max(16.0) as u32;
-    let mut img = RgbImage::from_pixel(pw + side_w, canvas_h, SIDE_BACKGROUND);
-    image::imageops::replace(&mut img, &front, 0, i64::from(oy));
+    // The two views are drawn apart, so that neither spills into the other.
+    let mut front_view = RgbImage::from_pixel(pw, canvas_h, SIDE_BACKGROUND);
+    image::imageops::replace(&mut front_view, &front, 0, i64::from(oy));
+    let mut side_view = RgbImage::from_pixel(side_w, canvas_h, SIDE_BACKGROUND);
 
     let to_px = |p: &[f32; 3]| {
         let (x, y) = photo_px(p);
         (x, y + f64::from(oy))
     };
     let projected: Vec<(f64, f64)> = points.iter().map(to_px).collect();
-    let mask = silhouette(faces, &projected, pw, canvas_h);
-    draw_outline(&mut img, &mask, pw, canvas_h, 0);
+    draw_outline(
+        &mut front_view,
+        &silhouette(faces, &projected, pw, canvas_h),
+    );
 
     let to_side = |p: &[f32; 3]| {
         let (_, y) = to_px(p);
@@ -149,25 +153,17 @@ pub fn draw_preview(
     let side_mask = silhouette(faces, &side, side_w, canvas_h);
     for (i, &inside) in side_mask.iter().enumerate() {
         if inside {
-            let (x, y) = (i as u32 % side_w, i as u32 / side_w);
-            img.put_pixel(pw + x, y, SIDE_FILL);
+            side_view.put_pixel(i as u32 % side_w, i as u32 / side_w, SIDE_FILL);
         }
     }
-    draw_outline(&mut img, &side_mask, side_w, canvas_h, pw);
+    draw_outline(&mut side_view, &side_mask);
     let radius = (f64::from(pw.max(ph)) / 200.0).max(2.0);
-    draw_camera(&mut img, pw, oy + ph / 2, radius * 3.0);
+    draw_camera(&mut side_view, oy + ph / 2, radius * 3.0);
 
     let jp: Vec<(f64, f64)> = joints.iter().map(to_px).collect();
-    let js: Vec<(f64, f64)> = joints
-        .iter()
-        .map(|p| {
-            let (x, y) = to_side(p);
-            (x + f64::from(pw), y)
-        })
-        .collect();
-    for view in [&jp, &js] {
-        draw_skeleton(&mut img, view, radius);
-    }
+    let js: Vec<(f64, f64)> = joints.iter().map(to_side).collect();
+    draw_skeleton(&mut front_view, &jp, radius);
+    draw_skeleton(&mut side_view, &js, radius);
     let lp = |m: &Mark| {
         (
             f64::from(m.x) * scale,
@@ -177,14 +173,17 @@ pub fn draw_preview(
     for &(a, b) in &LANDMARK_BONES {
         if let (Some(a), Some(b)) = (landmarks.get(a), landmarks.get(b)) {
             if a.seen && b.seen {
-                draw_line(&mut img, lp(a), lp(b), LANDMARK);
+                draw_line(&mut front_view, lp(a), lp(b), LANDMARK);
             }
         }
     }
     for m in landmarks {
         let c = if m.seen { LANDMARK } else { LANDMARK_UNSEEN };
-        draw_disc(&mut img, lp(m), radius * 0.7, c);
+        draw_disc(&mut front_view, lp(m), radius * 0.7, c);
     }
+    let mut img = RgbImage::new(pw + side_w, canvas_h);
+    image::imageops::replace(&mut img, &front_view, 0, 0);
+    image::imageops::replace(&mut img, &side_view, i64::from(pw), 0);
     img
 }
 
@@ -212,8 +211,9 @@ fn silhouette(faces: &[[u32; 3]], projected: &[(f64, f64)], w: u32, h: u32) -> V
     mask
 }
 
-/// Draws the boundary pixels of `mask` (`w` x `h`) into `img`, `x0` pixels right.
-fn draw_outline(img: &mut RgbImage, mask: &[bool], w: u32, h: u32, x0: u32) {
+/// Draws the boundary pixels of `mask` (one per pixel of `img`) into `img`.
+fn draw_outline(img: &mut RgbImage, mask: &[bool]) {
+    let (w, h) = img.dimensions();
     for y in 0..h {
         for x in 0..w {
             let i = (y * w + x) as usize;
@@ -229,7 +229,7 @@ fn draw_outline(img: &mut RgbImage, mask: &[bool], w: u32, h: u32, x0: u32) {
                 || !mask[i - w as usize]
                 || !mask[i + w as usize];
             if edge {
-                img.put_pixel(x0 + x, y, OUTLINE);
+                img.put_pixel(x, y, OUTLINE);
             }
         }
     }
@@ -254,14 +254,14 @@ fn draw_skeleton(img: &mut RgbImage, joints: &[(f64, f64)], radius: f64) {
 
 /// A triangle on the side view's left edge at row `cy` (the photo's middle),
 /// pointing right (the camera's viewing direction).
-fn draw_camera(img: &mut RgbImage, x0: u32, cy: u32, size: f64) {
+fn draw_camera(img: &mut RgbImage, cy: u32, size: f64) {
     let cy = f64::from(cy);
     let ri = size.ceil() as i64;
     for dx in 0..=ri {
         let half = size * 0.6 * (1.0 - dx as f64 / size);
         for dy in -(half.ceil() as i64)..=(half.ceil() as i64) {
             if (dy as f64).abs() <= half {
-                put(img, f64::from(x0) + 1.0 + dx as f64, cy + dy as f64, CAMERA);
+                put(img, 1.0 + dx as f64, cy + dy as f64, CAMERA);
             }
         }
     }
@@ -458,6 +458,8 @@ mod tests {
         joints[19] = [0.0, -0.25, -0.25];
         joints[21] = [0.0, -0.25, -0.5];
         joints[20] = [0.0, 0.25, 0.5];
+        // The left hand (22) past the photo's right edge (front x 125).
+        joints[22] = [1.5, 0.9, 0.5];
         let img = draw_preview(&photo, &faces, &pts, &joints, &crop, &[]);
         // 50 px per map unit: the depth range -0.5..0.5 is 50 px, the panel 60 px
         // (10 % margins), centred on it.
@@ -486,6 +488,9 @@ mod tests {
             CAMERA,
             "camera on the left edge"
         );
+        // The hand beyond the photo is not drawn over the side view.
+        assert_eq!(*img.get_pixel(125, 95), SIDE_BACKGROUND, "no spill");
+        assert_eq!(*img.get_pixel(at(0.5), 95), JOINT, "the hand in the side view");
         // The front view is unchanged by the panel: the sheet's outline at x 45.
         assert_eq!(*img.get_pixel(45, 30), OUTLINE, "front outline");
     }
