@@ -490,7 +490,11 @@ mod tests {
         );
         // The hand beyond the photo is not drawn over the side view.
         assert_eq!(*img.get_pixel(125, 95), SIDE_BACKGROUND, "no spill");
-        assert_eq!(*img.get_pixel(at(0.5), 95), JOINT, "the hand in the side view");
+        assert_eq!(
+            *img.get_pixel(at(0.5), 95),
+            JOINT,
+            "the hand in the side view"
+        );
         // The front view is unchanged by the panel: the sheet's outline at x 45.
         assert_eq!(*img.get_pixel(45, 30), OUTLINE, "front outline");
     }

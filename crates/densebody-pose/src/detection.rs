@@ -30,6 +30,26 @@ pub struct Detection {
     pub roi: Roi,
 }
 
+impl Detection {
+    /// The same detection in the `width` x `height` photo turned by 180 degrees (or
+    /// back): every point p goes to (width, height) - p, the crop turns by pi.
+    pub fn turned_half(&self, width: u32, height: u32) -> Detection {
+        let (w, h) = (width as f32, height as f32);
+        let [x, y, bw, bh] = self.bbox;
+        Detection {
+            score: self.score,
+            bbox: [w - x - bw, h - y - bh, bw, bh],
+            keypoints: self.keypoints.map(|[kx, ky]| [w - kx, h - ky]),
+            roi: Roi {
+                cx: w - self.roi.cx,
+                cy: h - self.roi.cy,
+                size: self.roi.size,
+                rotation: crate::roi::normalize_radians(self.roi.rotation + std::f32::consts::PI),
+            },
+        }
+    }
+}
+
 /// A detection in the detector's normalised (letterboxed) frame.
 #[derive(Debug, Clone, Copy)]
 struct Candidate {

@@ -47,6 +47,45 @@ pub struct DetectOptions {
     pub max_landmark_runs: usize,
     /// Windows per photo at most (detector runs besides the whole photo).
     pub max_windows: usize,
+    /// Also run the detector on the photo turned by 180 degrees, and where the two
+    /// runs put a person's crop at orientations more than
+    /// [`TURN_DISAGREEMENT`] apart, keep the higher-scoring one (see
+    /// [`turn_checked`]). `false`: MediaPipe's single run.
+    pub turn_check: bool,
+}
+
+/// Crop orientations further apart than this (radians) are a disagreement
+/// between the detector's runs on the photo and on the photo turned by 180
+/// degrees.
+pub const TURN_DISAGREEMENT: f32 = 1.0;
+
+/// The whole photo's detections `whole`, each replaced by the detection of the
+/// same region in the turned photo's run (`turned`, mapped back) where the two
+/// orientations disagree by more than [`TURN_DISAGREEMENT`] and the turned run
+/// scores higher. The detector sometimes reads a person upside down (its
+/// shoulder keypoint below the hips): on 300 synthetic test renders 4 crops were
+/// turned by about pi, and the landmark model then draws a body on the
+/// background; seen upside down, the same person is read the right way up.
+pub fn turn_checked(whole: Vec<Detection>, turned: &[Detection]) -> Vec<Detection> {
+    whole
+        .into_iter()
+        .map(|d| {
+            let rival = turned
+                .iter()
+                .filter(|t| same_region(&d.roi, &t.roi))
+                .max_by(|a, b| a.score.total_cmp(&b.score));
+            match rival {
+                Some(t)
+                    if t.score > d.score
+                        && normalize_radians(t.roi.rotation - d.roi.rotation).abs()
+                            > TURN_DISAGREEMENT =>
+                {
+                    t.clone()
+                }
+                _ => d,
+            }
+        })
+        .collect()
 }
 
 impl Default for DetectOptions {
@@ -59,6 +98,7 @@ impl Default for DetectOptions {
             max_tilt: 60f32.to_radians(),
             max_landmark_runs: 8,
             max_windows: 12,
+            turn_check: true,
         }
     }
 }
@@ -69,6 +109,7 @@ impl DetectOptions {
     pub fn whole_image() -> DetectOptions {
         DetectOptions {
             tiles: false,
+            turn_check: false,
             ..DetectOptions::default()
         }
     }
@@ -511,6 +552,16 @@ impl PoseModel {
         };
         let mut whole = decode_detections_above(&regressors, &logits, w, h, MIN_SCORE)?;
         s.detector_runs = 1 + tiles.len();
+        if opts.turn_check && !whole.is_empty() {
+            let turned_photo = image::imageops::rotate180(photo);
+            let (tr, tl) = self.detector_outputs(&turned_photo)?;
+            let turned: Vec<Detection> = decode_detections_above(&tr, &tl, w, h, MIN_SCORE)?
+                .iter()
+                .map(|d| d.turned_half(w, h))
+                .collect();
+            whole = turn_checked(whole, &turned);
+            s.detector_runs += 1;
+        }
         s.detector_ms += ms_since(t);
 
         // Stage 1: the whole photo, MediaPipe's way, strongest first.

@@ -325,3 +325,46 @@ fn shifted_detections_keep_their_crop() {
     assert!((s.roi.size - d.roi.size).abs() < 1e-3);
     assert!((s.roi.rotation - d.roi.rotation).abs() < 1e-6);
 }
+
+#[test]
+fn turning_a_detection_twice_is_the_identity() {
+    let mut d = det(0.7, 100.0, 300.0, 400.0);
+    d.roi.rotation = 0.3;
+    let t = d.turned_half(640, 480);
+    assert_eq!(t.bbox, [640.0 - 110.0, 480.0 - 310.0, 20.0, 20.0]);
+    assert_eq!(t.keypoints[0], [540.0, 180.0]);
+    assert_eq!((t.roi.cx, t.roi.cy, t.roi.size), (540.0, 180.0, 400.0));
+    assert!((t.roi.rotation - (0.3 - std::f32::consts::PI)).abs() < 1e-6);
+    let back = t.turned_half(640, 480);
+    assert_eq!(back.bbox, d.bbox);
+    assert!((back.roi.rotation - 0.3).abs() < 1e-6);
+}
+
+#[test]
+fn the_turned_run_wins_only_where_it_disagrees_and_scores_higher() {
+    let at = |score: f32, cx: f32, rotation: f32| {
+        let mut d = det(score, cx, 300.0, 400.0);
+        d.roi.rotation = rotation;
+        d
+    };
+    let whole = vec![
+        at(0.6, 100.0, 3.0),  // upside down; the turned run: upright, 0.8
+        at(0.9, 500.0, 3.0),  // upside down; the turned run: upright but 0.7
+        at(0.6, 900.0, 0.1),  // the turned run agrees (0.5 apart), 0.95
+        at(0.6, 1300.0, 0.0), // nothing of it in the turned run
+    ];
+    let turned = vec![
+        at(0.8, 105.0, 0.1),
+        at(0.7, 500.0, 0.0),
+        at(0.95, 900.0, 0.6),
+        at(0.99, 2000.0, 2.0),
+    ];
+    let got = turn_checked(whole.clone(), &turned);
+    assert_eq!(got[0], turned[0], "disagrees and scores higher: replaced");
+    assert_eq!(
+        got[1..],
+        whole[1..],
+        "lower score, agreement, no rival: kept"
+    );
+    assert!(turn_checked(Vec::new(), &turned).is_empty());
+}

@@ -84,7 +84,13 @@ fn two_astronauts_side_by_side_are_two_people() {
             xs[0] < half && xs[1] > half,
             "{name}: left to right, one each: {xs:?}"
         );
-        assert_eq!(s.detector_runs, 1 + s.windows.len());
+        // The whole photo, each window, and the photo turned by 180 degrees when the
+        // whole photo has someone (`DetectOptions::turn_check`).
+        let whole_found = !model.detect(&pair).expect("detector").is_empty();
+        assert_eq!(
+            s.detector_runs,
+            1 + s.windows.len() + usize::from(whole_found)
+        );
         assert!(s.landmark_runs <= DetectOptions::default().max_landmark_runs);
         eprintln!(
             "{name}: {} people; detector {} runs {:.0} ms, landmark model {} runs {:.0} ms",
