@@ -370,23 +370,28 @@ impl Pipeline {
         crop: &CropBox,
         width: u32,
         height: u32,
-    ) -> Result<GuidedEvidence> {
+    ) -> GuidedEvidence {
         let keypoints = people::fit_keypoints(landmarks, seen, world, crop, width, height);
         let parts = people::parts_outside(landmarks, width, height);
         if parts.is_empty() {
-            return Ok(GuidedEvidence {
+            return GuidedEvidence {
                 keypoints,
                 dense_confidence: None,
-            });
+            };
         }
-        let below = self
-            .fit_model
-            .vertices_below(&parts)
-            .map_err(|e| PipelineError::failed("the body parts outside the photo", e))?;
-        Ok(GuidedEvidence {
+        // A body model without the SMPL-24 limb joints cannot say which vertices
+        // are outside: the whole map stays in the dense term then.
+        let dense_confidence = match self.fit_model.vertices_below(&parts) {
+            Ok(below) => Some(below.iter().map(|&b| if b { 0.0 } else { 1.0 }).collect()),
+            Err(e) => {
+                tracing::warn!("the dense term keeps the limbs outside the photo: {e}");
+                None
+            }
+        };
+        GuidedEvidence {
             keypoints,
-            dense_confidence: Some(below.iter().map(|&b| if b { 0.0 } else { 1.0 }).collect()),
-        })
+            dense_confidence,
+        }
     }
 
     /// The evidence of `person` for the crop `crop`, when the network takes it.
@@ -625,7 +630,7 @@ impl Pipeline {
         let fitted = match (person, &self.guide) {
             (Some(p), Some(g)) => {
                 let (w, h) = photo.rgb.dimensions();
-                let ev = self.guided_evidence(&p.landmarks, &p.seen, &p.world, &crop, w, h)?;
+                let ev = self.guided_evidence(&p.landmarks, &p.seen, &p.world, &crop, w, h);
                 let opts = g.options();
                 densebody_fit::fit_guided(
                     &self.fit_model,

@@ -181,10 +181,9 @@ impl PoseStage {
             .predict(&crop_rgb, evidence.as_ref())
             .map_err(fail)?;
         let network_s = t1.elapsed().as_secs_f64();
-        let guided = self
-            .pipeline
-            .guided_evidence(&person.landmarks, &seen, &person.world, &crop, w, h)
-            .map_err(fail)?;
+        let guided =
+            self.pipeline
+                .guided_evidence(&person.landmarks, &seen, &person.world, &crop, w, h);
         Ok(Ok(Detected {
             crop,
             map,
