@@ -11,9 +11,14 @@ For every person the pose model finds in each photo, runs `densebody reconstruct
 - landmark_pck 0.05 / 0.1: share of seen landmarks within 0.05 / 0.1 of the
   person's box height.
 
-usage: tools/train/real_photos.py [--densebody BIN] --weights W1 [W2 ...] -- PHOTO...
+usage: tools/train/real_photos.py [--densebody BIN] --weights W1 [W2 ...]
+       [--sheet OUT.png --sheet-photos P1 [P2 ...] [--labels L1 L2 ...]] -- PHOTO...
 Photos with nobody in them are listed and skipped. docs/MODEL_CARD.md uses it on
 the astronaut, the example render and package photos (not committed).
+
+--sheet draws docs/images/real_photos.png: one row per --sheet-photos photo (the
+largest person), one column per weights file (labelled --labels, default the
+file names), each `reconstruct --preview` (photo view and side view). Needs Pillow.
 """
 import argparse
 import json
@@ -37,12 +42,55 @@ def reconstruct(binary, photo, weights, person, out):
     return json.loads(p.stdout)
 
 
+def sheet(binary, weights, labels, photos, out, tmp, column_width=600):
+    """Previews of `photos` (rows) with each of `weights` (columns), side by side."""
+    from PIL import Image, ImageDraw
+
+    rows = []
+    for photo in photos:
+        row = []
+        for k, w in enumerate(weights):
+            prev = os.path.join(tmp, f"preview{k}.png")
+            cmd = [binary, "reconstruct", photo, "-o", os.path.join(tmp, "a.glb"),
+                   "--weights", w, "--preview", prev]
+            p = subprocess.run(cmd, capture_output=True, text=True)
+            if p.returncode != 0:
+                sys.exit(f"{' '.join(cmd)} failed ({p.returncode}): {p.stderr[-1500:]}")
+            im = Image.open(prev).convert("RGB")
+            row.append(im.resize((column_width, round(im.height * column_width / im.width))))
+        rows.append(row)
+    head = 24
+    canvas = Image.new("RGB", (column_width * len(weights), head + sum(max(i.height for i in r) for r in rows)),
+                       (255, 255, 255))
+    draw = ImageDraw.Draw(canvas)
+    for k, label in enumerate(labels):
+        draw.text((k * column_width + 6, 6), label, fill=(0, 0, 0))
+    y = head
+    for r in rows:
+        for k, im in enumerate(r):
+            canvas.paste(im, (k * column_width, y))
+        y += max(i.height for i in r)
+    canvas.save(out)
+    print(f"wrote {out} ({canvas.width} x {canvas.height})")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--densebody", default=os.path.join(ROOT, "target", "release", "densebody"))
     ap.add_argument("--weights", nargs="+", required=True)
+    ap.add_argument("--sheet", help="also draw a preview sheet to this PNG")
+    ap.add_argument("--sheet-photos", nargs="+", default=[])
+    ap.add_argument("--labels", nargs="+", help="column labels of the sheet (one per weights file)")
     ap.add_argument("photos", nargs="+")
     a = ap.parse_args()
+    labels = a.labels or [os.path.basename(w) for w in a.weights]
+    if len(labels) != len(a.weights):
+        sys.exit(f"{len(labels)} labels for {len(a.weights)} weights files")
+    if a.sheet:
+        if not a.sheet_photos:
+            sys.exit("--sheet needs --sheet-photos")
+        with tempfile.TemporaryDirectory() as tmp:
+            sheet(a.densebody, a.weights, labels, a.sheet_photos, a.sheet, tmp)
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "avatar.glb")
         people = []
