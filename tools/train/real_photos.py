@@ -70,7 +70,9 @@ def sheet(binary, weights, labels, photos, out, tmp, column_width=600):
         for k, im in enumerate(r):
             canvas.paste(im, (k * column_width, y))
         y += max(i.height for i in r)
-    canvas.save(out)
+    # A 256-colour palette keeps the committed sheet small (a quarter of full colour).
+    canvas.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE).save(
+        out, optimize=True)
     print(f"wrote {out} ({canvas.width} x {canvas.height})")
 
 
