@@ -13,8 +13,8 @@ use std::time::Instant;
 
 use densebody_body::BodyModel;
 use densebody_fit::{
-    fit_guided, fit_vertices_prepared, FitModel, FitOptions, GuidedOptions, Keypoints,
-    LandmarkRegressor, PosePrior,
+    fit_guided, fit_vertices_prepared, FitModel, FitOptions, GuidedOptions, LandmarkRegressor,
+    PosePrior,
 };
 use densebody_net::{DenseBodyNet, Tensor};
 use densebody_pipeline::flip::{self, average_views, view_image, View};
@@ -367,7 +367,6 @@ pub fn evaluate(opts: &EvalOptions, progress: EvalProgress<'_>) -> Result<EvalRe
                     let pred = Prediction {
                         map: &d.map,
                         frame,
-                        keypoints: Some(d.guided.keypoints.clone()),
                         guided: Some(&d.guided),
                     };
                     scorer.score(i, &s, Some(pred), &mut totals)?;
@@ -403,7 +402,6 @@ pub fn evaluate(opts: &EvalOptions, progress: EvalProgress<'_>) -> Result<EvalRe
                 let pred = Prediction {
                     map,
                     frame,
-                    keypoints: None,
                     guided: None,
                 };
                 scorer.score(i, s, Some(pred), &mut totals)?;
@@ -643,10 +641,8 @@ fn predict(
 struct Prediction<'a> {
     map: &'a [f32],
     frame: CropFrame,
-    /// The pose model's landmarks in that crop's map frame (pipeline mode).
-    keypoints: Option<Keypoints>,
-    /// The guided fit's dense confidences, as `reconstruct` has them (pipeline
-    /// mode; its keypoints are `keypoints`).
+    /// The guided fit's inputs as `reconstruct` makes them: the pose model's
+    /// landmarks in that crop's map frame and the dense confidences (pipeline mode).
     guided: Option<&'a GuidedEvidence>,
 }
 
@@ -835,15 +831,16 @@ impl Scorer<'_> {
             }
         }
         *t.seconds.entry("fit").or_default() += t_fit.elapsed().as_secs_f64();
-        let (Some((reg, gopts)), Some(kp)) = (&self.guided, &p.keypoints) else {
+        let (Some((reg, gopts)), Some(ev)) = (&self.guided, p.guided) else {
             return Ok(());
         };
         // The guided fit works in the map frame (2D landmarks constrain x, y there),
         // its result leaves it through the crop frame like the network's vertices.
         let t_guided = Instant::now();
-        let kp = self.oracle.apply(kp.clone(), reg, &p.frame, gt_v)?;
-        let confidence = p.guided.and_then(|g| g.dense_confidence.as_deref());
-        let dense = (!self.oracle.no_dense).then_some((&map_v[..], confidence));
+        let kp = self
+            .oracle
+            .apply(ev.keypoints.clone(), reg, &p.frame, gt_v)?;
+        let dense = (!self.oracle.no_dense).then_some((&map_v[..], ev.dense_confidence.as_deref()));
         match fit_guided(fm, reg, dense, &kp, gopts) {
             Ok(g) => {
                 let v = p.frame.points_from_map(&g.fit.vertices_input);
