@@ -357,15 +357,20 @@ fn draw_disc(img: &mut RgbImage, p: (f64, f64), r: f64, c: Rgb<u8>) {
 mod tests {
     use super::*;
 
+    /// A square crop box at (x, y).
+    fn square(x: f64, y: f64, side: f64) -> CropBox {
+        CropBox {
+            x,
+            y,
+            w: side,
+            h: side,
+        }
+    }
+
     #[test]
     fn outline_and_joints_land_where_the_crop_says() {
         let photo = RgbImage::from_pixel(200, 100, Rgb([0, 0, 0]));
-        let crop = CropBox {
-            x: 50.0,
-            y: 0.0,
-            w: 100.0,
-            h: 100.0,
-        };
+        let crop = square(50.0, 0.0, 100.0);
         // A square in the map frame from -0.5 to 0.5 -> photo x 75..125, y 25..75.
         let pts = [
             [-0.5, -0.5, 0.0],
@@ -408,12 +413,7 @@ mod tests {
     #[test]
     fn large_photos_are_previewed_smaller_and_nan_is_skipped() {
         let photo = RgbImage::new(4096, 1024);
-        let crop = CropBox {
-            x: 0.0,
-            y: 0.0,
-            w: 4096.0,
-            h: 4096.0,
-        };
+        let crop = square(0.0, 0.0, 4096.0);
         let pts = [[f32::NAN, 0.0, 0.0], [0.5, -0.5, 0.0], [0.5, 0.5, 0.0]];
         let img = draw_preview(
             &photo,
@@ -436,12 +436,7 @@ mod tests {
     #[test]
     fn side_view_shows_depth_with_the_camera_on_its_left() {
         let photo = RgbImage::from_pixel(100, 100, Rgb([0, 0, 0]));
-        let crop = CropBox {
-            x: 0.0,
-            y: 0.0,
-            w: 100.0,
-            h: 100.0,
-        };
+        let crop = square(0.0, 0.0, 100.0);
         // A narrow vertical sheet turned 45 degrees about the vertical (the torso)
         // ...
         let pts = [
