@@ -198,3 +198,37 @@ fn parallel_callers_get_the_same_people() {
         }
     }
 }
+
+#[test]
+fn a_person_upside_down_stays_upside_down() {
+    // The turned detector run must not "right" a person who really is upside
+    // down: the astronaut turned by 180 degrees is found once, with her nose
+    // below her shoulders and hips in the photo, where the turned photo's own
+    // read puts them, and her landmarks are the upright read's turned back.
+    let Some(model) = model() else { return };
+    let upright = photo("astronaut.png");
+    let (w, h) = upright.dimensions();
+    let turned = image::imageops::rotate180(&upright);
+    let s = model
+        .search(&turned, &DetectOptions::default())
+        .expect("runs");
+    assert_eq!(s.people.len(), 1, "{:#?}", s.candidates);
+    let p = &s.people[0];
+    let y = |i: usize| p.landmarks[i].y;
+    assert!(
+        y(0) > y(11) && y(11) > y(23),
+        "nose {} shoulder {} hip {}",
+        y(0),
+        y(11),
+        y(23)
+    );
+    let want = &model.people(&upright).expect("runs")[0];
+    for i in [0, 11, 12, 23, 24] {
+        let (a, b) = (&p.landmarks[i], &want.landmarks[i]);
+        let d = ((w as f32 - a.x) - b.x).hypot((h as f32 - a.y) - b.y);
+        assert!(
+            d < 0.05 * h as f32,
+            "landmark {i}: {d} px from the upright read"
+        );
+    }
+}
