@@ -9,7 +9,11 @@ use std::sync::Arc;
 use densebody_body::BodyModel;
 use densebody_fit::{FitModel, GuidedOptions, LandmarkRegressor, PosePrior};
 
+use densebody_photo::CropBox;
+use densebody_pose::{Landmark, NUM_LANDMARKS};
+
 use crate::error::{PipelineError, Result};
+use crate::people;
 
 /// File names of the keypoint fit's data, beside the pose model's files.
 pub const REGRESSOR_FILE: &str = "landmark_regressor.safetensors";
@@ -62,5 +66,55 @@ impl Guide {
     /// The options of the fit with this guide's prior.
     pub fn options(&self) -> GuidedOptions {
         guided_options(self.prior.clone())
+    }
+}
+
+/// The keypoint-guided fit's inputs for one person ([`guided_evidence`]).
+#[derive(Debug, Clone)]
+pub struct GuidedEvidence {
+    /// The landmarks in the crop's map frame, with the fit's confidences.
+    pub keypoints: densebody_fit::Keypoints,
+    /// Per-vertex confidences of the dense term (None: all 1). The term keeps its
+    /// weight: the vertices left share it (measured on cut-off real photos, that
+    /// keeps the torso on the network's map where a share scaled down let the
+    /// guesses of the limbs outside tilt it).
+    pub dense_confidence: Option<Vec<f32>>,
+}
+
+/// What the keypoint-guided fit gets for a person with `landmarks` (and their
+/// `seen` flags and `world` landmarks) in a `width` x `height` photo, the network
+/// having seen `crop`: the keypoints ([`people::fit_keypoints`]) and the dense
+/// term's per-vertex confidences, 0 on the parts of the body outside the photo
+/// ([`people::parts_outside`]), where the network's map shows nothing and the
+/// landmark model's guess and the pose prior decide.
+pub fn guided_evidence(
+    fit_model: &FitModel<'_>,
+    landmarks: &[Landmark],
+    seen: &[bool; NUM_LANDMARKS],
+    world: &[[f32; 3]],
+    crop: &CropBox,
+    width: u32,
+    height: u32,
+) -> GuidedEvidence {
+    let keypoints = people::fit_keypoints(landmarks, seen, world, crop, width, height);
+    let parts = people::parts_outside(landmarks, width, height);
+    if parts.is_empty() {
+        return GuidedEvidence {
+            keypoints,
+            dense_confidence: None,
+        };
+    }
+    // A body model without the SMPL-24 limb joints cannot say which vertices are
+    // outside: the whole map stays in the dense term then.
+    let dense_confidence = match fit_model.vertices_below(&parts) {
+        Ok(below) => Some(below.iter().map(|&b| if b { 0.0 } else { 1.0 }).collect()),
+        Err(e) => {
+            tracing::warn!("the dense term keeps the limbs outside the photo: {e}");
+            None
+        }
+    };
+    GuidedEvidence {
+        keypoints,
+        dense_confidence,
     }
 }

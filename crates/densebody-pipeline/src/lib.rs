@@ -38,8 +38,8 @@ pub mod staging;
 
 pub use error::{ErrorKind, PipelineError, Result};
 pub use guide::{
-    guided_options, Guide, GUIDED_DENSE_WEIGHT, GUIDED_LANDMARK_WEIGHT, POSE_PRIOR_FILE,
-    REGRESSOR_FILE,
+    guided_evidence, guided_options, Guide, GuidedEvidence, GUIDED_DENSE_WEIGHT,
+    GUIDED_LANDMARK_WEIGHT, POSE_PRIOR_FILE, REGRESSOR_FILE,
 };
 pub use options::{
     output_format, Format, Influences, OutputFile, PipelineOptions, PoseModelChoice,
@@ -80,18 +80,6 @@ pub struct PersonInfo {
     pub world: Vec<[f32; 3]>,
     /// The detector's score.
     pub score: f32,
-}
-
-/// The keypoint-guided fit's inputs for one person ([`Pipeline::guided_evidence`]).
-#[derive(Debug, Clone)]
-pub struct GuidedEvidence {
-    /// The landmarks in the crop's map frame, with the fit's confidences.
-    pub keypoints: densebody_fit::Keypoints,
-    /// Per-vertex confidences of the dense term (None: all 1). The term keeps its
-    /// weight: the vertices left share it (measured on cut-off real photos, that
-    /// keeps the torso on the network's map where a share scaled down let the
-    /// guesses of the limbs outside tilt it).
-    pub dense_confidence: Option<Vec<f32>>,
 }
 
 /// What one reconstruction produced, besides its files.
@@ -356,12 +344,9 @@ impl Pipeline {
         self.predictor.input()
     }
 
-    /// What the keypoint-guided fit gets for a person with `landmarks` (and their
-    /// `seen` flags and `world` landmarks) in a `width` x `height` photo, the
-    /// network having seen `crop`: the keypoints ([`people::fit_keypoints`]) and
-    /// the dense term's per-vertex confidences, 0 on the parts of the body outside
-    /// the photo ([`people::parts_outside`]), where the network's map shows
-    /// nothing and the landmark model's guess and the pose prior decide.
+    /// The guided fit's inputs for a person with `landmarks` (their `seen` flags,
+    /// `world` landmarks) in a `width` x `height` photo whose crop `crop` the
+    /// network saw: [`guide::guided_evidence`] on this pipeline's body model.
     pub fn guided_evidence(
         &self,
         landmarks: &[densebody_pose::Landmark],
@@ -371,27 +356,7 @@ impl Pipeline {
         width: u32,
         height: u32,
     ) -> GuidedEvidence {
-        let keypoints = people::fit_keypoints(landmarks, seen, world, crop, width, height);
-        let parts = people::parts_outside(landmarks, width, height);
-        if parts.is_empty() {
-            return GuidedEvidence {
-                keypoints,
-                dense_confidence: None,
-            };
-        }
-        // A body model without the SMPL-24 limb joints cannot say which vertices
-        // are outside: the whole map stays in the dense term then.
-        let dense_confidence = match self.fit_model.vertices_below(&parts) {
-            Ok(below) => Some(below.iter().map(|&b| if b { 0.0 } else { 1.0 }).collect()),
-            Err(e) => {
-                tracing::warn!("the dense term keeps the limbs outside the photo: {e}");
-                None
-            }
-        };
-        GuidedEvidence {
-            keypoints,
-            dense_confidence,
-        }
+        guide::guided_evidence(&self.fit_model, landmarks, seen, world, crop, width, height)
     }
 
     /// The evidence of `person` for the crop `crop`, when the network takes it.

@@ -124,15 +124,9 @@ pub fn parts_outside(landmarks: &[Landmark], width: u32, height: u32) -> Vec<usi
 
 /// Whether each landmark was seen: visible, present and inside the photo.
 pub fn seen(person: &Person, width: u32, height: u32) -> [bool; NUM_LANDMARKS] {
-    let (w, h) = (width as f32, height as f32);
     std::array::from_fn(|i| {
         person.landmarks.get(i).is_some_and(|l| {
-            l.visibility >= SEEN
-                && l.presence >= SEEN
-                && l.x >= 0.0
-                && l.y >= 0.0
-                && l.x < w
-                && l.y < h
+            l.visibility >= SEEN && l.presence >= SEEN && !off_photo(l, width, height)
         })
     })
 }

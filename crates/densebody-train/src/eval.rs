@@ -837,9 +837,7 @@ impl Scorer<'_> {
         // The guided fit works in the map frame (2D landmarks constrain x, y there),
         // its result leaves it through the crop frame like the network's vertices.
         let t_guided = Instant::now();
-        let kp = self
-            .oracle
-            .apply(ev.keypoints.clone(), reg, &p.frame, gt_v)?;
+        let kp = self.oracle.apply(&ev.keypoints, reg, &p.frame, gt_v)?;
         let dense = (!self.oracle.no_dense).then_some((&map_v[..], ev.dense_confidence.as_deref()));
         match fit_guided(fm, reg, dense, &kp, gopts) {
             Ok(g) => {

@@ -9,10 +9,11 @@
 //! sample's root depth ([`detected_frame`]).
 //!
 //! Also here: the 2D metric (PCK of projected joints, [`PckSum`]). The guided fit's
-//! keypoints come from the pipeline's own conversion
-//! ([`densebody_pipeline::keypoints_in_crop`]); the diagnostic [`EvidenceOracle`]
+//! inputs (keypoints, dense confidences) come from the pipeline's own
+//! [`densebody_pipeline::guided_evidence`]; the diagnostic [`EvidenceOracle`]
 //! swaps parts of them for the truth.
 
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -55,14 +56,19 @@ impl EvidenceOracle {
     }
 
     /// `kp` with the parts this oracle names replaced by the truth (`truth_cam`: the
-    /// true vertices, camera frame; `frame`: the crop's).
-    pub fn apply(
+    /// true vertices, camera frame; `frame`: the crop's); `kp` itself, not a copy,
+    /// when it names none of them.
+    pub fn apply<'k>(
         &self,
-        mut kp: Keypoints,
+        kp: &'k Keypoints,
         regressor: &LandmarkRegressor,
         frame: &CropFrame,
         truth_cam: &[[f32; 3]],
-    ) -> Result<Keypoints, TrainError> {
+    ) -> Result<Cow<'k, Keypoints>, TrainError> {
+        if !(self.landmarks_2d || self.world) {
+            return Ok(Cow::Borrowed(kp));
+        }
+        let mut kp = kp.clone();
         if self.landmarks_2d {
             let lm = regressor.apply(&frame.points_to_map(truth_cam)?);
             kp.points_2d = lm.iter().map(|p| [p[0], p[1]]).collect();
@@ -77,7 +83,7 @@ impl EvidenceOracle {
                     .collect(),
             );
         }
-        Ok(kp)
+        Ok(Cow::Owned(kp))
     }
 }
 
