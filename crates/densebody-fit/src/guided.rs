@@ -49,6 +49,10 @@ pub struct Keypoints {
     /// away), if any. Weak (PA-MPJPE ~116 mm) and without body-size information:
     /// used root-relative with a fitted scale, low-weighted.
     pub world: Option<Vec<[f32; 3]>>,
+    /// 33 factors on the world term, per landmark (None: all 1). Where nothing else
+    /// shows a landmark's depth (a limb outside the photo, left out of the dense
+    /// term) its world landmark can count for more.
+    pub world_gain: Option<Vec<f32>>,
 }
 
 /// Options of [`fit_guided`]. See the module docs for how the weights combine.
@@ -258,12 +262,13 @@ impl Ctx<'_> {
                 sigma = Some(s);
                 let ww = self.opts.world_weight / NUM_LANDMARKS as f32;
                 for (l, (&c, wl)) in obs.conf.iter().zip(w.iter()).enumerate() {
-                    if c > 0.0 {
+                    let g = obs.world_gain[l];
+                    if c > 0.0 && g > 0.0 {
                         let t = anchor + (wl.cast::<f64>() - wc) * s;
                         out.push(Corr {
                             slot: base + l as u32,
                             target: [t.x as f32, t.y as f32, t.z as f32],
-                            weight: ww * c,
+                            weight: ww * c * g,
                             normal: [0.0; 3],
                         });
                     }

@@ -13,6 +13,8 @@ pub(crate) struct Obs {
     pub conf: [f32; NUM_LANDMARKS],
     /// Root-relative world landmarks (metres, camera axes).
     pub world: Option<[Vector3<f32>; NUM_LANDMARKS]>,
+    /// Factors on the world term (`Keypoints::world_gain`, 1 without).
+    pub world_gain: [f32; NUM_LANDMARKS],
 }
 
 impl Obs {
@@ -28,6 +30,7 @@ impl Obs {
             p2: [[0.0; 2]; NUM_LANDMARKS],
             conf: [0.0; NUM_LANDMARKS],
             world: None,
+            world_gain: [1.0; NUM_LANDMARKS],
         };
         for l in 0..NUM_LANDMARKS {
             let c = kp.confidence[l];
@@ -43,6 +46,22 @@ impl Obs {
                 }
                 o.p2[l] = p;
                 o.conf[l] = c.min(1.0);
+            }
+        }
+        if let Some(g) = &kp.world_gain {
+            if g.len() != NUM_LANDMARKS {
+                return Err(FitError::Input(format!(
+                    "{} world-term factors, expected {NUM_LANDMARKS}",
+                    g.len()
+                )));
+            }
+            for (l, &f) in g.iter().enumerate() {
+                if !(f.is_finite() && f >= 0.0) {
+                    return Err(FitError::Input(format!(
+                        "landmark {l}: world-term factor {f}"
+                    )));
+                }
+                o.world_gain[l] = f;
             }
         }
         if let Some(w) = &kp.world {
@@ -140,6 +159,7 @@ impl Obs {
             if swap + 0.05 < 0.5 * keep {
                 o.p2.swap(c, cm);
                 o.conf.swap(c, cm);
+                o.world_gain.swap(c, cm);
                 if let Some(w) = o.world.as_mut() {
                     w.swap(c, cm);
                 }
@@ -153,6 +173,7 @@ impl Obs {
         Obs {
             p2: std::array::from_fn(|l| self.p2[LANDMARK_MIRROR[l]]),
             conf: std::array::from_fn(|l| self.conf[LANDMARK_MIRROR[l]]),
+            world_gain: std::array::from_fn(|l| self.world_gain[LANDMARK_MIRROR[l]]),
             world: self
                 .world
                 .map(|w| std::array::from_fn(|l| w[LANDMARK_MIRROR[l]])),

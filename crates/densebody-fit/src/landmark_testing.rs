@@ -241,6 +241,7 @@ pub fn landmark_scene(
             points_2d: p2,
             confidence: conf,
             world: spec.world.then_some(world),
+            world_gain: None,
         },
         vertices,
         landmarks,

@@ -377,6 +377,26 @@ fn bad_inputs_are_input_errors() {
         }),
         "3 seen",
     );
+    is_input(
+        with(&|k| k.world_gain = Some(vec![1.0; 32])),
+        "32 world gains",
+    );
+    is_input(
+        with(&|k| {
+            let mut g = vec![1.0; 33];
+            g[4] = -2.0;
+            k.world_gain = Some(g);
+        }),
+        "negative world gain",
+    );
+    is_input(
+        with(&|k| {
+            let mut g = vec![1.0; 33];
+            g[4] = f32::NAN;
+            k.world_gain = Some(g);
+        }),
+        "NaN world gain",
+    );
     let mut bad_dense = good.vertices.clone();
     bad_dense[10] = [f32::NAN, 0.0, 0.0];
     is_input(fit(&good, Some(&bad_dense), &opts()), "NaN dense target");
@@ -423,4 +443,80 @@ fn regressor_must_match_the_model() {
         Err(FitError::Model(m)) => assert!(m.contains("synthetic-humanoid"), "{m}"),
         r => panic!("{:?}", r.map(|g| g.cost)),
     }
+}
+
+/// A leg outside the photo: no dense targets on it, its 2D landmarks weakly held
+/// (confidence 0.3, as the pipeline holds the landmark model's guesses past the
+/// frame). The world landmarks are then the only evidence of its depth, and their
+/// gain decides whether the fit follows them: at 10 (the pipeline's) the knee and
+/// ankle land far nearer the truth than at 1, where the prior's straight leg wins,
+/// and the seen body's fit to the dense targets stays as good.
+#[test]
+fn world_gain_gives_a_limb_without_dense_targets_its_depth() {
+    let s = setup();
+    let fm = FitModel::new(&s.model).unwrap();
+    // SMPL-24 joints: left hip 1, left knee 4, left ankle 7.
+    let below = fm.vertices_below(&[1]).unwrap();
+    let dense_conf: Vec<f32> = below.iter().map(|&b| if b { 0.0 } else { 1.0 }).collect();
+    let leg = [25usize, 27, 29, 31];
+    let (mut err1, mut err10) = (Vec::new(), Vec::new());
+    for i in 0..12 {
+        let mut sc = scene(i, SceneSpec::default());
+        for &l in &leg {
+            sc.keypoints.confidence[l] = 0.3;
+        }
+        let fit_with = |gain: f32| {
+            let mut kp = sc.keypoints.clone();
+            let mut g = vec![1.0; 33];
+            for &l in &leg {
+                g[l] = gain;
+            }
+            kp.world_gain = Some(g);
+            let o = GuidedOptions {
+                dense_weight: 0.2,
+                landmark_weight: 1.0,
+                ..opts()
+            };
+            fit_guided(
+                &fm,
+                &s.reg,
+                Some((&sc.vertices, Some(&dense_conf))),
+                &kp,
+                &o,
+            )
+            .unwrap()
+        };
+        // Knee and ankle relative to the hip, model millimetres.
+        let leg_error = |g: &GuidedFit| -> f32 {
+            let rel = |p: &[[f32; 3]], j: usize| Vector3::from(p[j]) - Vector3::from(p[1]);
+            [4usize, 7]
+                .iter()
+                .map(|&j| {
+                    (rel(&g.fit.smpl24_input, j) - rel(&sc.smpl24, j)).norm() / sc.scale * 1000.0
+                })
+                .sum::<f32>()
+                / 2.0
+        };
+        let (g1, g10) = (fit_with(1.0), fit_with(10.0));
+        let (e1, e10) = (leg_error(&g1), leg_error(&g10));
+        println!(
+            "scene {i}: leg {e1:.1} mm at gain 1, {e10:.1} mm at gain 10; dense residual {:.1} / {:.1} mm",
+            g1.fit.residual_mm, g10.fit.residual_mm
+        );
+        assert!(
+            g10.fit.residual_mm < g1.fit.residual_mm + 3.0,
+            "scene {i}: the seen body's fit got worse ({} -> {} mm)",
+            g1.fit.residual_mm,
+            g10.fit.residual_mm
+        );
+        err1.push(e1);
+        err10.push(e10);
+    }
+    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+    let (m1, m10) = (mean(&err1), mean(&err10));
+    assert!(m10 < 20.0, "gain 10: the leg is {m10} mm off ({err10:?})");
+    assert!(
+        m10 < 0.5 * m1,
+        "gain 10 ({m10} mm) against gain 1 ({m1} mm)"
+    );
 }

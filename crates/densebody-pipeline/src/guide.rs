@@ -26,6 +26,20 @@ pub const POSE_PRIOR_FILE: &str = "pose_prior.safetensors";
 /// docs/evaluation.md); the weaker RGB network's map wanted 0.05.
 pub const GUIDED_DENSE_WEIGHT: f32 = 0.2;
 pub const GUIDED_LANDMARK_WEIGHT: f32 = 1.0;
+/// Weight of the world (3D) landmarks. Weak on our renders (depth error 144 mm
+/// against the map's 112); raising it costs validation accuracy (0.15: +2 mm
+/// PA-MPJPE, 0.3: +7 mm; docs/evaluation.md).
+pub const GUIDED_WORLD_WEIGHT: f32 = 0.05;
+/// The world term's gain on the landmarks outside the photo. Their limbs are left
+/// out of the dense term, so nothing but the landmark model's guess shows their
+/// depth. At gain 1 the prior kept those limbs in line with the torso (on real
+/// photos a forward lean laid the whole body out diagonally in depth, legs
+/// trailing a metre behind). On synthetic scenes with exact landmarks and a leg
+/// without dense targets (densebody-fit's `guided_fit` tests) the knee and ankle
+/// were off by 90 mm on average at gain 1, 39 at 5, 38 at 10 and 50 at 20 (a
+/// local minimum in one of 24 scenes): 10 puts the 3D guess at half the 2D one's
+/// weight.
+pub const OUTSIDE_WORLD_GAIN: f32 = 0.5 * GUIDED_LANDMARK_WEIGHT / GUIDED_WORLD_WEIGHT;
 
 /// The options the pipeline's guided fit runs with.
 pub fn guided_options(prior: Option<Arc<PosePrior>>) -> GuidedOptions {
@@ -33,6 +47,7 @@ pub fn guided_options(prior: Option<Arc<PosePrior>>) -> GuidedOptions {
         pose_prior: prior,
         dense_weight: GUIDED_DENSE_WEIGHT,
         landmark_weight: GUIDED_LANDMARK_WEIGHT,
+        world_weight: GUIDED_WORLD_WEIGHT,
         ..GuidedOptions::default()
     }
 }

@@ -246,6 +246,7 @@ pub fn keypoints_in_crop(
         points_2d,
         confidence,
         world,
+        world_gain: None,
     }
 }
 
@@ -256,7 +257,8 @@ pub fn keypoints_in_crop(
 pub const OUTSIDE_CONFIDENCE: f32 = 0.3;
 
 /// [`keypoints_in_crop`] for the guided fit: landmarks that are not seen because
-/// they lie outside the `width` x `height` photo count with [`OUTSIDE_CONFIDENCE`].
+/// they lie outside the `width` x `height` photo count with [`OUTSIDE_CONFIDENCE`],
+/// and their world landmarks with the gain [`crate::guide::OUTSIDE_WORLD_GAIN`].
 pub fn fit_keypoints(
     landmarks: &[Landmark],
     seen: &[bool; NUM_LANDMARKS],
@@ -266,10 +268,15 @@ pub fn fit_keypoints(
     height: u32,
 ) -> densebody_fit::Keypoints {
     let mut kp = keypoints_in_crop(landmarks, seen, world, crop);
+    let mut gain = vec![1.0; NUM_LANDMARKS];
     for (i, l) in landmarks.iter().enumerate().take(NUM_LANDMARKS) {
         if !seen[i] && off_photo(l, width, height) && l.x.is_finite() && l.y.is_finite() {
             kp.confidence[i] = OUTSIDE_CONFIDENCE;
+            gain[i] = crate::guide::OUTSIDE_WORLD_GAIN;
         }
+    }
+    if kp.world.is_some() && gain.iter().any(|&g| g != 1.0) {
+        kp.world_gain = Some(gain);
     }
     kp
 }
@@ -439,7 +446,20 @@ mod tests {
         assert_eq!(kp.confidence[13], 0.0, "unseen inside the photo");
         assert_eq!(kp.confidence[25], 0.9, "seen");
         assert_eq!(kp.points_2d[27], [-0.5, 0.3]);
+        assert!(kp.world_gain.is_none(), "no world landmarks, no gains");
         // The network's evidence is not affected.
         assert_eq!(keypoints_in_crop(&l, &seen, &[], &crop).confidence[27], 0.0);
+        // With world landmarks, the one outside the photo weighs more in 3D; the
+        // unseen ones inside the photo and the seen ones keep gain 1.
+        let world = vec![[0.1f32, 0.2, 0.3]; NUM_LANDMARKS];
+        let kp = fit_keypoints(&l, &seen, &world, &crop, 100, 100);
+        let gain = kp.world_gain.expect("gains");
+        assert_eq!(gain[27], crate::guide::OUTSIDE_WORLD_GAIN);
+        for i in [13, 25, 28, 0] {
+            assert_eq!(gain[i], 1.0, "landmark {i}");
+        }
+        // Everybody in the photo: no gains at all.
+        let kp = fit_keypoints(&standing(), &[true; NUM_LANDMARKS], &world, &crop, 100, 100);
+        assert!(kp.world_gain.is_none());
     }
 }
