@@ -36,7 +36,7 @@ impl Pipeline {
 
     /// Finds the chosen person, frames, predicts, fits and writes each of `outputs`
     /// to its `write_to` path (callers pass temp names and rename them on success,
-    /// see [`staging`]).
+    /// see [`crate::staging`]).
     pub fn reconstruct(
         &self,
         photo: &Photo,
