@@ -9,7 +9,8 @@
 //!
 //! Weights (all in [`GuidedOptions`]): the dense vertices together weigh
 //! `dense_weight`; each landmark weighs `landmark_weight * confidence / 33` on its
-//! squared 2D error and `world_weight * confidence / 33` on its squared 3D error.
+//! squared 2D error and `world_weight * confidence * gain / 33` on its squared 3D
+//! error (`Keypoints::world_gain`, 1 unless the caller says otherwise).
 //! The data cost is the weighted mean of the robust per-residual cost (in metres^2 of
 //! the model), so only the ratios between these three matter; the priors act
 //! against that mean (`fit.beta_prior`, `prior_weight` per unit of the mixture's
@@ -50,8 +51,10 @@ pub struct Keypoints {
     /// used root-relative with a fitted scale, low-weighted.
     pub world: Option<Vec<[f32; 3]>>,
     /// 33 factors on the world term, per landmark (None: all 1). Where nothing else
-    /// shows a landmark's depth (a limb outside the photo, left out of the dense
-    /// term) its world landmark can count for more.
+    /// shows a limb's depth (a limb outside the photo, left out of the dense term)
+    /// its world landmarks can count for more. A landmark with a gain above 1 is
+    /// world-led: its limb starts turned to the world landmarks, and its target is
+    /// its segment's world direction at the model's bone length.
     pub world_gain: Option<Vec<f32>>,
 }
 
@@ -119,6 +122,19 @@ impl Default for GuidedOptions {
             mirror_margin: 0.5,
             min_robust_scale_m: 0.06,
         }
+    }
+}
+
+/// The landmark a limb landmark hangs from (BlazePose order): knee from hip,
+/// ankle from knee, heel and foot from ankle, elbow from shoulder, wrist from
+/// elbow, hand points from wrist.
+fn limb_parent(l: usize) -> Option<usize> {
+    match l {
+        25..=28 => Some(l - 2),
+        29..=32 => Some(27 + (l - 29) % 2),
+        13..=16 => Some(l - 2),
+        17..=22 => Some(15 + (l - 17) % 2),
+        _ => None,
     }
 }
 
@@ -261,10 +277,29 @@ impl Ctx<'_> {
             {
                 sigma = Some(s);
                 let ww = self.opts.world_weight / NUM_LANDMARKS as f32;
+                // Targets of the world-led landmarks (gain above 1), parents first:
+                // each segment's direction from the world landmarks, its length from
+                // the body model, chained down the limb from the first landmark that
+                // is not world-led. The strong term then turns the limb without
+                // reshaping the body (the world landmarks' proportions are not the
+                // model's).
+                let mut led: [Option<Vector3<f64>>; NUM_LANDMARKS] = [None; NUM_LANDMARKS];
+                for l in 0..NUM_LANDMARKS {
+                    let Some(p) = limb_parent(l) else { continue };
+                    if obs.world_gain[l] <= 1.0 || obs.conf[l] <= 0.0 || obs.conf[p] <= 0.0 {
+                        continue;
+                    }
+                    let dir = (w[l] - w[p]).cast::<f64>();
+                    if dir.norm() > 1e-9 {
+                        let from = led[p].unwrap_or_else(|| x[p].cast::<f64>());
+                        let len = (x[l] - x[p]).cast::<f64>().norm();
+                        led[l] = Some(from + dir.normalize() * len);
+                    }
+                }
                 for (l, (&c, wl)) in obs.conf.iter().zip(w.iter()).enumerate() {
                     let g = obs.world_gain[l];
                     if c > 0.0 && g > 0.0 {
-                        let t = anchor + (wl.cast::<f64>() - wc) * s;
+                        let t = led[l].unwrap_or_else(|| anchor + (wl.cast::<f64>() - wc) * s);
                         out.push(Corr {
                             slot: base + l as u32,
                             target: [t.x as f32, t.y as f32, t.z as f32],
@@ -468,6 +503,12 @@ pub fn fit_guided(
     let (st, stage_fin, win, stats, world_scale, other) = if let Some(d) = &dense {
         let verts = fm.subsample(&d.usable, opts.fit.subsample);
         let mut st = init::initial_state(fm, &d.tv, &d.w, &verts, k, rotation, scale)?;
+        {
+            let mut set = VertexSet::empty();
+            set.k = k;
+            set.virt = virt.clone();
+            guided_init::align_world_led_limbs(fm, &set, &mut st, &hyps[0]);
+        }
         let mut so = opts.fit.solve_options(fm.num_joints(), st.log_s.exp())?;
         so.gmm = gmm;
         so.c_min = opts.min_robust_scale_m as f64;

@@ -239,6 +239,34 @@ pub(crate) fn landmark_starts(
     out
 }
 
+/// Turns the limbs whose landmarks have a world gain above 1 (`Obs::world_gain`:
+/// the caller's word that nothing but the world landmarks shows them, e.g. limbs
+/// outside the photo, without dense targets) to the world landmarks, in a state
+/// initialised from the dense targets. From the rest pose the solve does not
+/// reach a knee bent 90 degrees (a bounded loss gives up the far landmarks).
+pub(crate) fn align_world_led_limbs(fm: &FitModel, set: &VertexSet, st: &mut State, obs: &Obs) {
+    let Some(w) = &obs.world else {
+        return;
+    };
+    let led = |l: usize| obs.world_gain[l] > 1.0 && obs.conf[l] > 0.0;
+    if !(0..NUM_LANDMARKS).any(led) {
+        return;
+    }
+    let rest_lm: Vec<Vector3<f64>> = {
+        let mut s0 = st.clone();
+        s0.rots = vec![Matrix3::identity(); fm.num_joints()];
+        posed_landmarks(fm, set, &s0).0
+    };
+    let owners: Vec<(usize, Vec<usize>)> = segment_owners(fm, set, &rest_lm)
+        .into_iter()
+        .filter_map(|(j, distal)| {
+            let d: Vec<usize> = distal.into_iter().filter(|&l| led(l)).collect();
+            (!d.is_empty()).then_some((j, d))
+        })
+        .collect();
+    align_limbs(fm, set, st, obs, w, &owners);
+}
+
 /// Rotation (model -> camera axes) of the world landmarks `used` onto the posed
 /// ones `p`: scaled Procrustes, re-weighted (Cauchy about the median residual).
 fn robust_orientation(

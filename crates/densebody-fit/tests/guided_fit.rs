@@ -450,7 +450,9 @@ fn regressor_must_match_the_model() {
 /// frame). The world landmarks are then the only evidence of its depth, and their
 /// gain decides whether the fit follows them: at 10 (the pipeline's) the knee and
 /// ankle land far nearer the truth than at 1, where the prior's straight leg wins,
-/// and the seen body's fit to the dense targets stays as good.
+/// and the seen body's fit to the dense targets stays as good. Scenes 12 and 21
+/// bend the knee 90 degrees (sideways, backwards), which the solve reaches only
+/// because a world-led limb starts turned to the world landmarks.
 #[test]
 fn world_gain_gives_a_limb_without_dense_targets_its_depth() {
     let s = setup();
@@ -459,8 +461,9 @@ fn world_gain_gives_a_limb_without_dense_targets_its_depth() {
     let below = fm.vertices_below(&[1]).unwrap();
     let dense_conf: Vec<f32> = below.iter().map(|&b| if b { 0.0 } else { 1.0 }).collect();
     let leg = [25usize, 27, 29, 31];
-    let (mut err1, mut err10) = (Vec::new(), Vec::new());
-    for i in 0..12 {
+    let (mut err1, mut err10, mut err_long) = (Vec::new(), Vec::new(), Vec::new());
+    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+    for i in 0..24 {
         let mut sc = scene(i, SceneSpec::default());
         for &l in &leg {
             sc.keypoints.confidence[l] = 0.3;
@@ -511,10 +514,53 @@ fn world_gain_gives_a_limb_without_dense_targets_its_depth() {
         );
         err1.push(e1);
         err10.push(e10);
+        // World landmarks of other proportions (the leg 30 % longer from the
+        // hip, directions kept): only directions lead, so the leg and the seen
+        // body fit as well as before.
+        let mut sc_long = sc.clone();
+        if let Some(w) = sc_long.keypoints.world.as_mut() {
+            let hip = Vector3::from(w[23]);
+            for &l in &leg {
+                w[l] = (hip + (Vector3::from(w[l]) - hip) * 1.3).into();
+            }
+        }
+        let mut kp = sc_long.keypoints.clone();
+        let mut g = vec![1.0; 33];
+        for &l in &leg {
+            g[l] = 10.0;
+        }
+        kp.world_gain = Some(g);
+        let o = GuidedOptions {
+            dense_weight: 0.2,
+            landmark_weight: 1.0,
+            ..opts()
+        };
+        let gl = fit_guided(
+            &fm,
+            &s.reg,
+            Some((&sc.vertices, Some(&dense_conf))),
+            &kp,
+            &o,
+        )
+        .unwrap();
+        let el = leg_error(&gl);
+        println!(
+            "  longer world leg: leg {el:.1} mm, dense residual {:.1} mm",
+            gl.fit.residual_mm
+        );
+        err_long.push(el);
+        assert!(
+            gl.fit.residual_mm < g10.fit.residual_mm + 3.0,
+            "scene {i}: the longer world leg reshaped the body ({} -> {} mm)",
+            g10.fit.residual_mm,
+            gl.fit.residual_mm
+        );
     }
-    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+    assert!(mean(&err_long) < 15.0, "longer world leg: {err_long:?}");
     let (m1, m10) = (mean(&err1), mean(&err10));
-    assert!(m10 < 20.0, "gain 10: the leg is {m10} mm off ({err10:?})");
+    assert!(m10 < 15.0, "gain 10: the leg is {m10} mm off ({err10:?})");
+    let worst = err10.iter().copied().fold(0.0, f32::max);
+    assert!(worst < 40.0, "gain 10: a leg {worst} mm off ({err10:?})");
     assert!(
         m10 < 0.5 * m1,
         "gain 10 ({m10} mm) against gain 1 ({m1} mm)"

@@ -30,15 +30,15 @@ pub const GUIDED_LANDMARK_WEIGHT: f32 = 1.0;
 /// against the map's 112); raising it costs validation accuracy (0.15: +2 mm
 /// PA-MPJPE, 0.3: +7 mm; docs/evaluation.md).
 pub const GUIDED_WORLD_WEIGHT: f32 = 0.05;
-/// The world term's gain on the landmarks outside the photo. Their limbs are left
-/// out of the dense term, so nothing but the landmark model's guess shows their
-/// depth. At gain 1 the prior kept those limbs in line with the torso (on real
-/// photos a forward lean laid the whole body out diagonally in depth, legs
-/// trailing a metre behind). On synthetic scenes with exact landmarks and a leg
-/// without dense targets (densebody-fit's `guided_fit` tests) the knee and ankle
-/// were off by 90 mm on average at gain 1, 39 at 5, 38 at 10 and 50 at 20 (a
-/// local minimum in one of 24 scenes): 10 puts the 3D guess at half the 2D one's
-/// weight.
+/// The world term's gain on the landmarks of the limbs outside the photo. Those
+/// limbs are left out of the dense term, so nothing but the landmark model's
+/// guess shows their depth; at gain 1 the prior kept them in line with the torso
+/// (on real photos a forward lean laid the whole body out diagonally in depth,
+/// legs trailing a metre behind). A gain above 1 makes them world-led (see
+/// `densebody_fit::Keypoints::world_gain`). On synthetic scenes with a leg without
+/// dense targets the knee and ankle were off by 89.9 mm on average at gain 1,
+/// 11.0 at 3, 10.4 at 10, 10.9 at 20 (docs/evaluation.md): 10 puts the 3D guess
+/// at half the 2D guess's weight.
 pub const OUTSIDE_WORLD_GAIN: f32 = 0.5 * GUIDED_LANDMARK_WEIGHT / GUIDED_WORLD_WEIGHT;
 
 /// The options the pipeline's guided fit runs with.
@@ -101,7 +101,8 @@ pub struct GuidedEvidence {
 /// having seen `crop`: the keypoints ([`people::fit_keypoints`]) and the dense
 /// term's per-vertex confidences, 0 on the parts of the body outside the photo
 /// ([`people::parts_outside`]), where the network's map shows nothing and the
-/// landmark model's guess and the pose prior decide.
+/// landmark model's guess and the pose prior decide: the world landmarks of those
+/// parts get the gain [`OUTSIDE_WORLD_GAIN`].
 pub fn guided_evidence(
     fit_model: &FitModel<'_>,
     landmarks: &[Landmark],
@@ -111,7 +112,7 @@ pub fn guided_evidence(
     width: u32,
     height: u32,
 ) -> GuidedEvidence {
-    let keypoints = people::fit_keypoints(landmarks, seen, world, crop, width, height);
+    let mut keypoints = people::fit_keypoints(landmarks, seen, world, crop, width, height);
     let parts = people::parts_outside(landmarks, width, height);
     if parts.is_empty() {
         return GuidedEvidence {
@@ -128,6 +129,13 @@ pub fn guided_evidence(
             None
         }
     };
+    if dense_confidence.is_some() && keypoints.world.is_some() {
+        let mut gain = vec![1.0; NUM_LANDMARKS];
+        for l in people::landmarks_below(&parts) {
+            gain[l] = OUTSIDE_WORLD_GAIN;
+        }
+        keypoints.world_gain = Some(gain);
+    }
     GuidedEvidence {
         keypoints,
         dense_confidence,

@@ -91,14 +91,31 @@ pub fn outside_photo(person: &Person, width: u32, height: u32) -> Vec<&'static s
 }
 
 /// The limbs: (SMPL-24 root joint, SMPL-24 middle joint, the middle joint's
-/// landmark, the end's landmark). Legs: hip, knee; knee, ankle. Arms: shoulder,
-/// elbow; elbow, wrist.
-const LIMBS: [(usize, usize, usize, usize); 4] = [
-    (1, 4, 25, 27),
-    (2, 5, 26, 28),
-    (16, 18, 13, 15),
-    (17, 19, 14, 16),
+/// landmark, the end's landmark, the landmarks beyond the end). Legs: hip, knee;
+/// knee, ankle; heel, foot. Arms: shoulder, elbow; elbow, wrist; hand.
+const LIMBS: [(usize, usize, usize, usize, &[usize]); 4] = [
+    (1, 4, 25, 27, &[29, 31]),
+    (2, 5, 26, 28, &[30, 32]),
+    (16, 18, 13, 15, &[17, 19, 21]),
+    (17, 19, 14, 16, &[18, 20, 22]),
 ];
+
+/// The landmarks on the parts that hang from the SMPL-24 joints `parts` (as
+/// [`parts_outside`] gives them): from a limb's root, its middle, end and beyond;
+/// from its middle, its end and beyond.
+pub fn landmarks_below(parts: &[usize]) -> Vec<usize> {
+    let mut out = Vec::new();
+    for &(root, middle, mid_lm, end_lm, beyond) in &LIMBS {
+        if parts.contains(&root) {
+            out.push(mid_lm);
+        }
+        if parts.contains(&root) || parts.contains(&middle) {
+            out.push(end_lm);
+            out.extend_from_slice(beyond);
+        }
+    }
+    out
+}
 
 /// The parts of the body outside the photo, as the SMPL-24 joints they hang from
 /// (see `FitModel::vertices_below`): a limb whose middle landmark (knee, elbow)
@@ -110,7 +127,7 @@ pub fn parts_outside(landmarks: &[Landmark], width: u32, height: u32) -> Vec<usi
     let out = |i: usize| landmarks.get(i).is_none_or(|l| off_photo(l, width, height));
     LIMBS
         .iter()
-        .filter_map(|&(root, middle, mid_lm, end_lm)| {
+        .filter_map(|&(root, middle, mid_lm, end_lm, _)| {
             if out(mid_lm) {
                 Some(root)
             } else if out(end_lm) {
@@ -257,8 +274,7 @@ pub fn keypoints_in_crop(
 pub const OUTSIDE_CONFIDENCE: f32 = 0.3;
 
 /// [`keypoints_in_crop`] for the guided fit: landmarks that are not seen because
-/// they lie outside the `width` x `height` photo count with [`OUTSIDE_CONFIDENCE`],
-/// and their world landmarks with the gain [`crate::guide::OUTSIDE_WORLD_GAIN`].
+/// they lie outside the `width` x `height` photo count with [`OUTSIDE_CONFIDENCE`].
 pub fn fit_keypoints(
     landmarks: &[Landmark],
     seen: &[bool; NUM_LANDMARKS],
@@ -268,15 +284,10 @@ pub fn fit_keypoints(
     height: u32,
 ) -> densebody_fit::Keypoints {
     let mut kp = keypoints_in_crop(landmarks, seen, world, crop);
-    let mut gain = vec![1.0; NUM_LANDMARKS];
     for (i, l) in landmarks.iter().enumerate().take(NUM_LANDMARKS) {
         if !seen[i] && off_photo(l, width, height) && l.x.is_finite() && l.y.is_finite() {
             kp.confidence[i] = OUTSIDE_CONFIDENCE;
-            gain[i] = crate::guide::OUTSIDE_WORLD_GAIN;
         }
-    }
-    if kp.world.is_some() && gain.iter().any(|&g| g != 1.0) {
-        kp.world_gain = Some(gain);
     }
     kp
 }
@@ -446,20 +457,21 @@ mod tests {
         assert_eq!(kp.confidence[13], 0.0, "unseen inside the photo");
         assert_eq!(kp.confidence[25], 0.9, "seen");
         assert_eq!(kp.points_2d[27], [-0.5, 0.3]);
-        assert!(kp.world_gain.is_none(), "no world landmarks, no gains");
+        assert!(kp.world_gain.is_none());
         // The network's evidence is not affected.
         assert_eq!(keypoints_in_crop(&l, &seen, &[], &crop).confidence[27], 0.0);
-        // With world landmarks, the one outside the photo weighs more in 3D; the
-        // unseen ones inside the photo and the seen ones keep gain 1.
-        let world = vec![[0.1f32, 0.2, 0.3]; NUM_LANDMARKS];
-        let kp = fit_keypoints(&l, &seen, &world, &crop, 100, 100);
-        let gain = kp.world_gain.expect("gains");
-        assert_eq!(gain[27], crate::guide::OUTSIDE_WORLD_GAIN);
-        for i in [13, 25, 28, 0] {
-            assert_eq!(gain[i], 1.0, "landmark {i}");
-        }
-        // Everybody in the photo: no gains at all.
-        let kp = fit_keypoints(&standing(), &[true; NUM_LANDMARKS], &world, &crop, 100, 100);
-        assert!(kp.world_gain.is_none());
+    }
+
+    #[test]
+    fn landmarks_below_the_parts_outside() {
+        assert!(landmarks_below(&[]).is_empty());
+        // The left leg from the hip: knee, ankle, heel, foot.
+        assert_eq!(landmarks_below(&[1]), [25, 27, 29, 31]);
+        // The right shin (from the knee) and the left forearm (from the elbow).
+        assert_eq!(landmarks_below(&[5, 18]), [28, 30, 32, 15, 17, 19, 21]);
+        // The right arm from the shoulder.
+        assert_eq!(landmarks_below(&[17]), [14, 16, 18, 20, 22]);
+        // Joints that are no limb's root or middle hang nothing.
+        assert!(landmarks_below(&[0, 9, 15]).is_empty());
     }
 }
