@@ -60,9 +60,12 @@ def sheet(binary, weights, labels, photos, out, tmp, column_width=600):
             row.append(im.resize((column_width, round(im.height * column_width / im.width))))
         rows.append(row)
     head = 24
+    # The previews' own background, so that a shorter preview leaves no white gap.
+    background = rows[0][0].getpixel((rows[0][0].width - 1, rows[0][0].height - 1))
     canvas = Image.new("RGB", (column_width * len(weights), head + sum(max(i.height for i in r) for r in rows)),
-                       (255, 255, 255))
+                       background)
     draw = ImageDraw.Draw(canvas)
+    draw.rectangle((0, 0, canvas.width, head), fill=(255, 255, 255))
     for k, label in enumerate(labels):
         draw.text((k * column_width + 6, 6), label, fill=(0, 0, 0))
     y = head
