@@ -181,6 +181,21 @@ impl Obs {
     }
 }
 
+/// The landmark a limb landmark hangs from ([`LIMB_LINKS`], either side): knee
+/// from hip, ankle from knee, heel and foot from ankle, elbow from shoulder, wrist
+/// from elbow, hand points from wrist.
+pub(crate) fn limb_parent(l: usize) -> Option<usize> {
+    LIMB_LINKS.iter().find_map(|&(p, c)| {
+        if c == l {
+            Some(p)
+        } else if LANDMARK_MIRROR[c] == l {
+            Some(LANDMARK_MIRROR[p])
+        } else {
+            None
+        }
+    })
+}
+
 /// Limb links (parent landmark, child landmark), left side, parents first.
 const LIMB_LINKS: [(usize, usize); 10] = [
     (11, 13),
@@ -194,3 +209,37 @@ const LIMB_LINKS: [(usize, usize); 10] = [
     (27, 31),
     (29, 31),
 ];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn limb_parents_run_down_both_sides() {
+        let cases = [
+            (25, Some(23)),
+            (26, Some(24)),
+            (27, Some(25)),
+            (28, Some(26)),
+            (31, Some(27)),
+            (32, Some(28)),
+            (30, Some(28)),
+            (13, Some(11)),
+            (16, Some(14)),
+            (21, Some(15)),
+            (22, Some(16)),
+            (0, None),
+            (11, None),
+            (23, None),
+        ];
+        for (l, want) in cases {
+            assert_eq!(limb_parent(l), want, "landmark {l}");
+        }
+        // Parents come before children: a chain can be walked in index order.
+        for l in 0..NUM_LANDMARKS {
+            if let Some(p) = limb_parent(l) {
+                assert!(p < l, "{p} -> {l}");
+            }
+        }
+    }
+}

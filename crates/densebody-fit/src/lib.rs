@@ -24,6 +24,7 @@
 
 mod guided;
 mod guided_init;
+mod guided_io;
 mod init;
 mod keypoints;
 mod landmark_learn;
