@@ -223,7 +223,7 @@ fn a_person_cut_off_at_the_waist_gets_legs_below_the_photo() {
     let r = run(&["reconstruct", s(&photo), "-o", s(&json), "--json"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     assert!(
-        r.stderr.contains("only part of the person is in the photo"),
+        r.stderr.contains("only part of the person is in view"),
         "{}",
         r.stderr
     );
@@ -242,6 +242,51 @@ fn a_person_cut_off_at_the_waist_gets_legs_below_the_photo() {
         assert!(
             knee > hip && ankle > knee && ankle > f64::from(cut_h),
             "{side} leg: hip {hip}, knee {knee}, ankle {ankle}, photo height {cut_h}"
+        );
+    }
+}
+
+#[test]
+fn a_person_behind_a_desk_gets_legs_behind_it() {
+    // The example photo with a flat "desk" over its lower 45 %: the legs are
+    // inside the photo but hidden. The network's map shows the desk there (it
+    // folded the legs up into the torso); the landmark model's guess puts them
+    // behind the desk, and the avatar's legs must follow it there.
+    let d = tempfile::tempdir().unwrap();
+    let mut img = image::open(root().join("examples/person.png"))
+        .unwrap()
+        .to_rgb8();
+    let (w, h) = img.dimensions();
+    let desk_top = h * 55 / 100;
+    for y in desk_top..h {
+        for x in 0..w {
+            img.put_pixel(x, y, image::Rgb([120, 80, 40]));
+        }
+    }
+    let photo = d.path().join("desk.png");
+    img.save(&photo).unwrap();
+    let json = d.path().join("desk.json");
+    let r = run(&["reconstruct", s(&photo), "-o", s(&json), "--json"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("only part of the person is in view") && r.stderr.contains("hidden"),
+        "{}",
+        r.stderr
+    );
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let seen = &v["person"]["joints_seen"];
+    assert_eq!(seen["left_knee"], false, "{seen}");
+    assert_eq!(seen["left_hip"], true, "{seen}");
+    let y = |joint: &str| v["joints_2d"][joint][1].as_f64().unwrap();
+    for side in ["left", "right"] {
+        let (hip, knee, ankle) = (
+            y(&format!("{side}_hip")),
+            y(&format!("{side}_knee")),
+            y(&format!("{side}_ankle")),
+        );
+        assert!(
+            knee > hip + 0.05 * f64::from(h) && ankle > knee && ankle > f64::from(desk_top),
+            "{side} leg: hip {hip}, knee {knee}, ankle {ankle}, desk top {desk_top}"
         );
     }
 }

@@ -30,8 +30,8 @@ pub const GUIDED_LANDMARK_WEIGHT: f32 = 1.0;
 /// against the map's 112); raising it costs validation accuracy (0.15: +2 mm
 /// PA-MPJPE, 0.3: +7 mm; docs/evaluation.md).
 pub const GUIDED_WORLD_WEIGHT: f32 = 0.05;
-/// The world term's gain on the landmarks of the limbs outside the photo. Those
-/// limbs are left out of the dense term, so nothing but the landmark model's
+/// The world term's gain on the landmarks of the limbs out of view. Those limbs
+/// are left out of the dense term, so nothing but the landmark model's
 /// guess shows their depth; at gain 1 the prior kept them in line with the torso
 /// (on real photos a forward lean laid the whole body out diagonally in depth,
 /// legs trailing a metre behind). A gain above 1 makes them world-led (see
@@ -39,7 +39,7 @@ pub const GUIDED_WORLD_WEIGHT: f32 = 0.05;
 /// dense targets the knee and ankle were off by 89.9 mm on average at gain 1,
 /// 11.0 at 3, 10.4 at 10, 10.9 at 20 (docs/evaluation.md): 10 puts the 3D guess
 /// at half the 2D guess's weight.
-pub const OUTSIDE_WORLD_GAIN: f32 = 0.5 * GUIDED_LANDMARK_WEIGHT / GUIDED_WORLD_WEIGHT;
+pub const OUT_OF_VIEW_WORLD_GAIN: f32 = 0.5 * GUIDED_LANDMARK_WEIGHT / GUIDED_WORLD_WEIGHT;
 
 /// The options the pipeline's guided fit runs with.
 pub fn guided_options(prior: Option<Arc<PosePrior>>) -> GuidedOptions {
@@ -96,24 +96,24 @@ pub struct GuidedEvidence {
     pub dense_confidence: Option<Vec<f32>>,
 }
 
-/// What the keypoint-guided fit gets for a person with `landmarks` (and their
-/// `seen` flags and `world` landmarks) in a `width` x `height` photo, the network
+/// What the keypoint-guided fit gets for a person with `landmarks` (their `seen`
+/// and `in_view` flags, [`people::in_view`], and `world` landmarks), the network
 /// having seen `crop`: the keypoints ([`people::fit_keypoints`]) and the dense
-/// term's per-vertex confidences, 0 on the parts of the body outside the photo
-/// ([`people::parts_outside`]), where the network's map shows nothing and the
-/// landmark model's guess and the pose prior decide: the world landmarks of those
-/// parts get the gain [`OUTSIDE_WORLD_GAIN`].
+/// term's per-vertex confidences, 0 on the parts of the body out of view
+/// ([`people::parts_out_of_view`]: past the frame or hidden behind something),
+/// where the network's map shows nothing and the landmark model's guess and the
+/// pose prior decide: the world landmarks of those parts get the gain
+/// [`OUT_OF_VIEW_WORLD_GAIN`].
 pub fn guided_evidence(
     fit_model: &FitModel<'_>,
     landmarks: &[Landmark],
     seen: &[bool; NUM_LANDMARKS],
+    in_view: &[bool; NUM_LANDMARKS],
     world: &[[f32; 3]],
     crop: &CropBox,
-    width: u32,
-    height: u32,
 ) -> GuidedEvidence {
-    let mut keypoints = people::fit_keypoints(landmarks, seen, world, crop, width, height);
-    let parts = people::parts_outside(landmarks, width, height);
+    let mut keypoints = people::fit_keypoints(landmarks, seen, in_view, world, crop);
+    let parts = people::parts_out_of_view(in_view);
     if parts.is_empty() {
         return GuidedEvidence {
             keypoints,
@@ -121,18 +121,18 @@ pub fn guided_evidence(
         };
     }
     // A body model without the SMPL-24 limb joints cannot say which vertices are
-    // outside: the whole map stays in the dense term then.
+    // out of view: the whole map stays in the dense term then.
     let dense_confidence = match fit_model.vertices_below(&parts) {
         Ok(below) => Some(below.iter().map(|&b| if b { 0.0 } else { 1.0 }).collect()),
         Err(e) => {
-            tracing::warn!("the dense term keeps the limbs outside the photo: {e}");
+            tracing::warn!("the dense term keeps the limbs out of view: {e}");
             None
         }
     };
     if dense_confidence.is_some() && keypoints.world.is_some() {
         let mut gain = vec![1.0; NUM_LANDMARKS];
         for l in people::landmarks_below(&parts) {
-            gain[l] = OUTSIDE_WORLD_GAIN;
+            gain[l] = OUT_OF_VIEW_WORLD_GAIN;
         }
         keypoints.world_gain = Some(gain);
     }

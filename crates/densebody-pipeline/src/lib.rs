@@ -253,19 +253,18 @@ impl Pipeline {
         self.predictor.input()
     }
 
-    /// The guided fit's inputs for a person with `landmarks` (their `seen` flags,
-    /// `world` landmarks) in a `width` x `height` photo whose crop `crop` the
-    /// network saw: [`guide::guided_evidence`] on this pipeline's body model.
+    /// The guided fit's inputs for a person with `landmarks` (their `seen` and
+    /// `in_view` flags, `world` landmarks) whose crop `crop` the network saw:
+    /// [`guide::guided_evidence`] on this pipeline's body model.
     pub fn guided_evidence(
         &self,
         landmarks: &[densebody_pose::Landmark],
         seen: &[bool; densebody_pose::NUM_LANDMARKS],
+        in_view: &[bool; densebody_pose::NUM_LANDMARKS],
         world: &[[f32; 3]],
         crop: &CropBox,
-        width: u32,
-        height: u32,
     ) -> GuidedEvidence {
-        guide::guided_evidence(&self.fit_model, landmarks, seen, world, crop, width, height)
+        guide::guided_evidence(&self.fit_model, landmarks, seen, in_view, world, crop)
     }
 
     /// The evidence of `person` for the crop `crop`, when the network takes it.

@@ -16,6 +16,9 @@ pub struct PersonInfo {
     pub landmarks: Vec<densebody_pose::Landmark>,
     /// Whether each landmark was seen (visible and inside the photo).
     pub seen: [bool; densebody_pose::NUM_LANDMARKS],
+    /// Whether each landmark's place is in view (`people::in_view`: inside the
+    /// photo, visible or on the person's mask).
+    pub in_view: [bool; densebody_pose::NUM_LANDMARKS],
     /// The 33 world landmarks (metres, hip-centred, camera axes).
     pub world: Vec<[f32; 3]>,
     /// The detector's score.

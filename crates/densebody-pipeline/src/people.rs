@@ -75,16 +75,30 @@ fn off_photo(l: &Landmark, width: u32, height: u32) -> bool {
     !(l.x >= 0.0 && l.y >= 0.0 && l.x < w && l.y < h)
 }
 
-/// Names of the main body landmarks outside the photo (or that the model says
-/// are not in it): a person cut off by the frame. Self-occlusion (a far arm in a
-/// side view) is not counted: the landmark model still places those points.
-pub fn outside_photo(person: &Person, width: u32, height: u32) -> Vec<&'static str> {
+/// Whether each landmark's place is in view: inside the photo, and visible or on
+/// the person's mask. A point the body hides itself (a far arm in a side view)
+/// lies on the body's own mask, so the network's map still shows its limb; one
+/// hidden by something else (a desk, another person) lies off it, and nothing in
+/// the photo shows it, as for a point past the frame.
+pub fn in_view(person: &Person, width: u32, height: u32) -> [bool; NUM_LANDMARKS] {
+    std::array::from_fn(|i| {
+        person.landmarks.get(i).is_some_and(|l| {
+            !off_photo(l, width, height)
+                && (l.visibility >= SEEN || person.mask_at(l.x, l.y) >= MASK_THRESHOLD)
+        })
+    })
+}
+
+/// Names of the main body landmarks out of view ([`in_view`]), or that the model
+/// says are not in the photo: a person cut off by the frame or hidden in part
+/// behind something. Self-occlusion is not counted.
+pub fn out_of_view(person: &Person, in_view: &[bool; NUM_LANDMARKS]) -> Vec<&'static str> {
     MAIN.iter()
         .filter(|&&i| {
             person
                 .landmarks
                 .get(i)
-                .is_some_and(|l| l.presence < SEEN || off_photo(l, width, height))
+                .is_some_and(|l| l.presence < SEEN || !in_view[i])
         })
         .map(|&i| densebody_pose::LANDMARK_NAMES[i])
         .collect()
@@ -101,7 +115,7 @@ const LIMBS: [(usize, usize, usize, usize, &[usize]); 4] = [
 ];
 
 /// The landmarks on the parts that hang from the SMPL-24 joints `parts` (as
-/// [`parts_outside`] gives them): from a limb's root, its middle, end and beyond;
+/// [`parts_out_of_view`] gives them): from a limb's root, its middle, end and beyond;
 /// from its middle, its end and beyond.
 pub fn landmarks_below(parts: &[usize]) -> Vec<usize> {
     let mut out = Vec::new();
@@ -117,20 +131,19 @@ pub fn landmarks_below(parts: &[usize]) -> Vec<usize> {
     out
 }
 
-/// The parts of the body outside the photo, as the SMPL-24 joints they hang from
-/// (see `FitModel::vertices_below`): a limb whose middle landmark (knee, elbow)
-/// lies outside hangs from its root joint (hip, shoulder), else one whose end
-/// (ankle, wrist) lies outside hangs from its middle joint. Nothing of those parts
-/// is in the photo, so nothing there is evidence. Position decides, not the
-/// model's presence score: a hand hidden behind an object is still in the photo.
-pub fn parts_outside(landmarks: &[Landmark], width: u32, height: u32) -> Vec<usize> {
-    let out = |i: usize| landmarks.get(i).is_none_or(|l| off_photo(l, width, height));
+/// The parts of the body out of view ([`in_view`]), as the SMPL-24 joints they
+/// hang from (see `FitModel::vertices_below`): a limb whose middle landmark (knee,
+/// elbow) is out of view hangs from its root joint (hip, shoulder), else one whose
+/// end (ankle, wrist) is out of view hangs from its middle joint. Nothing of those
+/// parts is in the photo, so nothing there is evidence. Place decides, not the
+/// model's presence score.
+pub fn parts_out_of_view(in_view: &[bool; NUM_LANDMARKS]) -> Vec<usize> {
     LIMBS
         .iter()
         .filter_map(|&(root, middle, mid_lm, end_lm, _)| {
-            if out(mid_lm) {
+            if !in_view[mid_lm] {
                 Some(root)
-            } else if out(end_lm) {
+            } else if !in_view[end_lm] {
                 Some(middle)
             } else {
                 None
@@ -267,26 +280,25 @@ pub fn keypoints_in_crop(
     }
 }
 
-/// The fit's confidence of a landmark outside the photo. The landmark model still
-/// guesses where such points are (a seated person cut off at the waist gets legs
-/// below the frame); weakly held, the guess keeps unseen limbs out of the photo,
-/// where nothing of them shows, and near a body-like pose.
-pub const OUTSIDE_CONFIDENCE: f32 = 0.3;
+/// The fit's confidence of a landmark out of view. The landmark model still
+/// guesses where such points are (a person cut off at the waist gets legs below
+/// the frame, one behind a desk legs behind it); weakly held, the guess keeps
+/// those limbs where nothing of them shows, and near a body-like pose.
+pub const OUT_OF_VIEW_CONFIDENCE: f32 = 0.3;
 
 /// [`keypoints_in_crop`] for the guided fit: landmarks that are not seen because
-/// they lie outside the `width` x `height` photo count with [`OUTSIDE_CONFIDENCE`].
+/// they are out of view (`in_view`) count with [`OUT_OF_VIEW_CONFIDENCE`].
 pub fn fit_keypoints(
     landmarks: &[Landmark],
     seen: &[bool; NUM_LANDMARKS],
+    in_view: &[bool; NUM_LANDMARKS],
     world: &[[f32; 3]],
     crop: &CropBox,
-    width: u32,
-    height: u32,
 ) -> densebody_fit::Keypoints {
     let mut kp = keypoints_in_crop(landmarks, seen, world, crop);
     for (i, l) in landmarks.iter().enumerate().take(NUM_LANDMARKS) {
-        if !seen[i] && off_photo(l, width, height) && l.x.is_finite() && l.y.is_finite() {
-            kp.confidence[i] = OUTSIDE_CONFIDENCE;
+        if !seen[i] && !in_view[i] && l.x.is_finite() && l.y.is_finite() {
+            kp.confidence[i] = OUT_OF_VIEW_CONFIDENCE;
         }
     }
     kp
@@ -413,37 +425,98 @@ mod tests {
         l
     }
 
-    #[test]
-    fn parts_outside_are_the_limbs_past_the_frame() {
-        let mut l = standing();
-        assert!(parts_outside(&l, 100, 100).is_empty(), "all in");
-        // Cut at the knees: the left knee (25) inside, both ankles outside; the
-        // right knee (26) outside too.
-        l[27].y = 120.0;
-        l[28].y = 120.0;
-        l[26].y = 101.0;
-        assert_eq!(parts_outside(&l, 100, 100), [4, 2], "left shin, right leg");
-        // A hidden hand (low presence, in the photo) is not outside; one past the
-        // left edge is (the left forearm, below the elbow 18), as is a NaN elbow
-        // (the right arm from the shoulder 17).
-        l[15].presence = 0.01;
-        assert_eq!(parts_outside(&l, 100, 100), [4, 2]);
-        l[15].x = -3.0;
-        l[14].y = f32::NAN;
-        assert_eq!(parts_outside(&l, 100, 100), [4, 2, 18, 17]);
-        // Fewer landmarks than 33: the missing ones count as outside.
-        assert_eq!(parts_outside(&l[..20], 100, 100), [1, 2, 18, 17]);
+    /// A person in a 100 x 100 photo with `landmarks` and a mask that covers the
+    /// upper half (y < 50) of the photo.
+    fn person_with(landmarks: Vec<Landmark>) -> Person {
+        let roi = densebody_pose::Roi {
+            cx: 50.0,
+            cy: 50.0,
+            size: 100.0,
+            rotation: 0.0,
+        };
+        let side = 8;
+        let logits: Vec<f32> = (0..side * side)
+            .map(|i| if i / side < side / 2 { 10.0 } else { -10.0 })
+            .collect();
+        Person {
+            detection: densebody_pose::Detection {
+                score: 1.0,
+                bbox: [0.0, 0.0, 100.0, 100.0],
+                keypoints: [[0.0; 2]; 4],
+                roi,
+            },
+            landmarks,
+            world: vec![[0.0; 3]; NUM_LANDMARKS],
+            pose_score: 1.0,
+            mask: densebody_pose::CropMask::from_logits(&logits, side, &roi),
+        }
     }
 
     #[test]
-    fn fit_keypoints_hold_the_guesses_outside_the_photo_weakly() {
+    fn landmarks_hidden_behind_something_are_out_of_view() {
+        let mut l = standing();
+        let p = person_with(l.clone());
+        assert!(p.mask_at(50.0, 20.0) > 0.9 && p.mask_at(50.0, 80.0) < 0.1);
+        assert!(in_view(&p, 100, 100).iter().all(|&v| v), "all visible");
+        // Hidden below the mask's edge (a desk): the knees and ankles. A hidden
+        // elbow on the mask (behind the body itself) stays in view; one past the
+        // frame is out of it.
+        for i in [25, 26, 27, 28, 13] {
+            l[i].visibility = 0.05;
+        }
+        l[13].y = 35.0;
+        l[14].x = 130.0;
+        let p = person_with(l);
+        let v = in_view(&p, 100, 100);
+        for i in [25, 26, 27, 28, 14] {
+            assert!(!v[i], "landmark {i}");
+        }
+        assert!(v[13], "self-occluded elbow");
+        assert!(v[23] && v[11], "hip, shoulder");
+        assert_eq!(
+            out_of_view(&p, &v),
+            [
+                "right_elbow",
+                "left_knee",
+                "right_knee",
+                "left_ankle",
+                "right_ankle"
+            ]
+        );
+        // Fewer landmarks than 33: the missing ones are out of view.
+        let short = person_with(standing()[..20].to_vec());
+        assert!(!in_view(&short, 100, 100)[25]);
+    }
+
+    #[test]
+    fn parts_out_of_view_are_the_limbs_past_the_frame_or_hidden() {
+        let mut v = [true; NUM_LANDMARKS];
+        assert!(parts_out_of_view(&v).is_empty(), "all in");
+        // The left knee (25) in view, both ankles out; the right knee out too.
+        v[27] = false;
+        v[28] = false;
+        v[26] = false;
+        assert_eq!(parts_out_of_view(&v), [4, 2], "left shin, right leg");
+        // A hand out of view: the forearm below the elbow (left: 18); an elbow
+        // out of view: the arm from the shoulder (right: 17).
+        v[15] = false;
+        v[14] = false;
+        assert_eq!(parts_out_of_view(&v), [4, 2, 18, 17]);
+    }
+
+    #[test]
+    fn fit_keypoints_hold_the_guesses_out_of_view_weakly() {
         let mut l = standing();
         l[27].y = 130.0;
         l[28].y = f32::NAN;
         l[13].visibility = 0.1;
         let mut seen = [true; NUM_LANDMARKS];
-        for i in [13, 27, 28] {
+        for i in [13, 27, 28, 26] {
             seen[i] = false;
+        }
+        let mut view = [true; NUM_LANDMARKS];
+        for i in [27, 28, 26] {
+            view[i] = false;
         }
         let crop = CropBox {
             x: 0.0,
@@ -451,10 +524,11 @@ mod tests {
             w: 200.0,
             h: 200.0,
         };
-        let kp = fit_keypoints(&l, &seen, &[], &crop, 100, 100);
-        assert_eq!(kp.confidence[27], OUTSIDE_CONFIDENCE, "below the photo");
+        let kp = fit_keypoints(&l, &seen, &view, &[], &crop);
+        assert_eq!(kp.confidence[27], OUT_OF_VIEW_CONFIDENCE, "below the photo");
+        assert_eq!(kp.confidence[26], OUT_OF_VIEW_CONFIDENCE, "hidden");
         assert_eq!(kp.confidence[28], 0.0, "no position");
-        assert_eq!(kp.confidence[13], 0.0, "unseen inside the photo");
+        assert_eq!(kp.confidence[13], 0.0, "unseen, in view");
         assert_eq!(kp.confidence[25], 0.9, "seen");
         assert_eq!(kp.points_2d[27], [-0.5, 0.3]);
         assert!(kp.world_gain.is_none());
@@ -463,7 +537,7 @@ mod tests {
     }
 
     #[test]
-    fn landmarks_below_the_parts_outside() {
+    fn landmarks_below_the_parts_out_of_view() {
         assert!(landmarks_below(&[]).is_empty());
         // The left leg from the hip: knee, ankle, heel, foot.
         assert_eq!(landmarks_below(&[1]), [25, 27, 29, 31]);

@@ -105,6 +105,7 @@ impl Pipeline {
         };
         let (w, h) = photo.rgb.dimensions();
         let seen = people::seen(person, w, h);
+        let in_view = people::in_view(person, w, h);
         let crop = people::crop_around(*body_box, framing::DEFAULT_MARGIN);
         let t = std::time::Instant::now();
         let crop_rgb = densebody_photo::crop_resize(&photo.rgb, &crop, self.resolution());
@@ -117,15 +118,16 @@ impl Pipeline {
             body_box: *body_box,
             landmarks: person.landmarks.clone(),
             seen,
+            in_view,
             world: person.world.clone(),
             score: person.detection.score,
         };
         let mut warnings = Vec::new();
-        let outside = people::outside_photo(person, w, h);
-        if !outside.is_empty() {
+        let hidden = people::out_of_view(person, &in_view);
+        if !hidden.is_empty() {
             warnings.push(format!(
-                "only part of the person is in the photo ({} not in it): the limbs outside it are guessed",
-                outside.join(", ")
+                "only part of the person is in view ({} outside the photo or hidden): those limbs are guessed",
+                hidden.join(", ")
             ));
         }
         let mut outcome =
@@ -218,8 +220,7 @@ impl Pipeline {
         let t = std::time::Instant::now();
         let fitted = match (person, &self.guide) {
             (Some(p), Some(g)) => {
-                let (w, h) = photo.rgb.dimensions();
-                let ev = self.guided_evidence(&p.landmarks, &p.seen, &p.world, &crop, w, h);
+                let ev = self.guided_evidence(&p.landmarks, &p.seen, &p.in_view, &p.world, &crop);
                 let opts = g.options();
                 densebody_fit::fit_guided(
                     &self.fit_model,
@@ -230,8 +231,8 @@ impl Pipeline {
                 )
                 .map(|g| {
                     // Map-frame units to photo pixels: half the crop side per unit. Only
-                    // the seen landmarks count: the fit also holds the guesses outside
-                    // the photo, weakly, but those are no measurement.
+                    // the seen landmarks count: the fit also holds the guesses out of view
+                    // weakly, but those are no measurement.
                     let to_px = crop.w / 2.0;
                     let mut errors: Vec<f64> = g
                         .reprojection

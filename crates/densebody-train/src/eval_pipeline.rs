@@ -175,6 +175,7 @@ impl PoseStage {
         // As `Pipeline::reconstruct_person` frames a detected person.
         let (w, h) = photo.rgb.dimensions();
         let seen = people::seen(person, w, h);
+        let in_view = people::in_view(person, w, h);
         let crop = people::crop_around(*body_box, framing::DEFAULT_MARGIN);
         let crop_rgb = densebody_photo::crop_resize(&photo.rgb, &crop, self.resolution());
         let t1 = Instant::now();
@@ -189,7 +190,7 @@ impl PoseStage {
         let network_s = t1.elapsed().as_secs_f64();
         let guided =
             self.pipeline
-                .guided_evidence(&person.landmarks, &seen, &person.world, &crop, w, h);
+                .guided_evidence(&person.landmarks, &seen, &in_view, &person.world, &crop);
         Ok(Ok(Detected {
             crop,
             map,
