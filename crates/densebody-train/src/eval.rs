@@ -6,7 +6,7 @@
 //! fit and a keypoint-guided fit, plus the protocol's own floor. With the pose model
 //! off, the network sees each sample's own crop (the comparison path).
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
@@ -16,8 +16,7 @@ use densebody_fit::{
     fit_guided, fit_vertices_prepared, FitModel, FitOptions, GuidedOptions, LandmarkRegressor,
     PosePrior,
 };
-use densebody_net::{DenseBodyNet, Tensor};
-use densebody_pipeline::flip::{self, average_views, view_image, View};
+use densebody_pipeline::flip;
 use densebody_pipeline::{
     guided_options, GuidedEvidence, PoseModelChoice, GUIDED_DENSE_WEIGHT, GUIDED_LANDMARK_WEIGHT,
     POSE_PRIOR_FILE, REGRESSOR_FILE as LANDMARK_REGRESSOR_FILE,
@@ -26,12 +25,15 @@ use densebody_synth::{sample_crop_frame, Sample, ShardReader};
 use densebody_uvmap::{CropFrame, UvMapper};
 
 use crate::data::require_file;
-pub use crate::eval_pipeline::EvidenceOracle;
+use crate::eval_net::{load_weights, predict};
 use crate::eval_pipeline::{box_side, detected_frame, pose_dir, project, PckSum, PoseStage};
+pub use crate::eval_pipeline::{EvidenceOracle, Occlusion};
+use crate::eval_report::mean_or_nan;
+pub use crate::eval_report::{EvalReport, Facing, PipelineStats, SampleRow, SampleStage, Stage};
 use crate::input::InputEncoder;
 use crate::metrics::{
     axis_errors_mm, facing_error_deg, ground_truth, map_vertices, mean_distance, metrics,
-    translate, JointRegressor, MeanMetrics, Metrics,
+    translate, JointRegressor, MeanMetrics,
 };
 use crate::TrainError;
 
@@ -63,6 +65,8 @@ pub struct EvalOptions {
     pub oracle: EvidenceOracle,
     /// Diagnostic: keep every sample's numbers ([`EvalReport::per_sample`]).
     pub per_sample: bool,
+    /// Diagnostic: part of every render covered or cut off (pipeline mode).
+    pub occlusion: Option<Occlusion>,
 }
 
 impl EvalOptions {
@@ -80,180 +84,7 @@ impl EvalOptions {
             landmark_regressor: None,
             oracle: EvidenceOracle::default(),
             per_sample: false,
-        }
-    }
-}
-
-/// Vertices and joints regressed from the re-sampled map are compared with the
-/// ground truth; the same after fitting the body model to those vertices. The JSON
-/// of `densebody eval --json` (docs/evaluation.md). The top-level metrics are the
-/// network's ("network alone"); `fitted` and `guided` are the later stages. 3D
-/// metrics are over the samples with a detection (`n`); PCK over all samples
-/// (`pck_2d_*`, a sample without a detection is all misses) and over those with one
-/// (`pck_2d_*_detected`).
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct EvalReport {
-    /// Samples the 3D metrics are over: those with a detection (all samples with
-    /// the pose model off).
-    pub n: usize,
-    /// Samples evaluated.
-    pub n_samples: usize,
-    /// "pipeline": crops from the pose model's person; "own_crop": each sample's
-    /// own crop (`--no-pose-model`).
-    pub mode: String,
-    pub weights: String,
-    pub data: String,
-    pub resolution: usize,
-    pub uv_layout: String,
-    /// Network passes averaged per image (1: none; 2: with the mirror image).
-    pub test_time_views: usize,
-    pub surface_error_mm: f64,
-    pub mpjpe_mm: f64,
-    pub pa_mpjpe_mm: f64,
-    /// Share of all samples' ground-truth 2D joints (`joints_2d`, sample pixels)
-    /// within 0.05 / 0.1 of the body height of the network's projected joints.
-    pub pck_2d_05: f64,
-    pub pck_2d_10: f64,
-    /// The same over the samples with a detection only.
-    pub pck_2d_05_detected: f64,
-    pub pck_2d_10_detected: f64,
-    /// Mean body height of the PCK thresholds: the larger side of the ground-truth
-    /// projected body's box, pixels.
-    pub pck_body_height_px: f64,
-    /// After fitting the body model to the network's vertices (dense only).
-    pub fitted: Option<Stage>,
-    /// After the keypoint-guided fit (dense vertices + the pose model's 2D and
-    /// world landmarks, `densebody_fit::fit_guided`); None when not run, see
-    /// `guided_fit`.
-    pub guided: Option<Stage>,
-    /// Whether and how the guided fit ran (or why not).
-    pub guided_fit: String,
-    /// Detection statistics of the whole-pipeline mode (None: own crops).
-    pub pipeline: Option<PipelineStats>,
-    /// Floors of the protocol itself: the ground-truth map re-sampled (surface), the
-    /// joint regressor on the true vertices (MPJPE).
-    pub floor: Metrics,
-    /// Network metrics per pose source ("procedural", "clip:NAME"): motion clips
-    /// of the test split are held out, so this shows how far poses generalise.
-    pub by_pose_source: BTreeMap<String, (usize, Metrics)>,
-    /// Body orientation of the network's joints against the truth (a diagnostic).
-    pub facing: Facing,
-    /// The network's pelvis-relative joint error per camera axis (x right, y down,
-    /// z depth), mean absolute, mm: image-plane versus depth error.
-    pub joint_axis_error_mm: [f64; 3],
-    /// Wall time per stage, seconds: "pose" (person detector + landmarks),
-    /// "network", "fit", "guided_fit".
-    pub stage_seconds: BTreeMap<String, f64>,
-    pub seconds: f64,
-    /// Per sample, when [`EvalOptions::per_sample`] asks for it (not in the JSON).
-    #[serde(skip)]
-    pub per_sample: Vec<SampleRow>,
-}
-
-/// One sample's numbers (the `--per-sample` diagnostic).
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct SampleRow {
-    pub index: u64,
-    pub pose_source: String,
-    /// Whether there was a prediction (always with the pose model off).
-    pub detected: bool,
-    /// The network crop, sample pixels (x, y, w, h).
-    pub crop: Option<[f32; 4]>,
-    pub body_height_px: f64,
-    pub joints: usize,
-    pub network: Option<SampleStage>,
-    pub fitted: Option<SampleStage>,
-    pub guided: Option<SampleStage>,
-}
-
-/// One stage on one sample: the 3D metrics and the joints within the PCK
-/// thresholds (0.05 h, 0.1 h).
-#[derive(Debug, Clone, Copy, serde::Serialize)]
-pub struct SampleStage {
-    #[serde(flatten)]
-    pub metrics: Metrics,
-    pub pck_hits: [u64; 2],
-}
-
-/// The metrics of one stage after the network.
-#[derive(Debug, Clone, Copy, serde::Serialize)]
-pub struct Stage {
-    /// Mean over the samples the stage produced a body for (`n`).
-    #[serde(flatten)]
-    pub metrics: Metrics,
-    pub n: usize,
-    /// Samples with a detection where the stage failed (left out of the 3D
-    /// metrics, all misses in PCK).
-    pub failed: usize,
-    pub pck_2d_05: f64,
-    pub pck_2d_10: f64,
-    pub pck_2d_05_detected: f64,
-    pub pck_2d_10_detected: f64,
-}
-
-impl Stage {
-    fn of(m: &MeanMetrics, failed: usize, pck: &PckSum, all_joints: u64) -> Stage {
-        let [a, b] = pck.rates(all_joints);
-        Stage {
-            metrics: mean_or_nan(m),
-            n: m.n,
-            failed,
-            pck_2d_05: a.0,
-            pck_2d_10: b.0,
-            pck_2d_05_detected: a.1,
-            pck_2d_10_detected: b.1,
-        }
-    }
-}
-
-/// The mean, NaN (null in the JSON) over no samples at all.
-fn mean_or_nan(m: &MeanMetrics) -> Metrics {
-    if m.n == 0 {
-        Metrics {
-            surface_error_mm: f64::NAN,
-            mpjpe_mm: f64::NAN,
-            pa_mpjpe_mm: f64::NAN,
-        }
-    } else {
-        m.mean()
-    }
-}
-
-/// How the pose model did on the test renders.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct PipelineStats {
-    /// Samples where the pose model found a person.
-    pub detected: usize,
-    pub samples: usize,
-    /// `detected / samples`.
-    pub detection_rate: f64,
-    /// Samples where it found more than one person (the largest is taken).
-    pub several_people: usize,
-    /// Mean side of the detected crop over the side of the sample's own crop.
-    pub crop_side_ratio: f64,
-    /// Mean distance between the detected crop's centre and the sample's own
-    /// crop's, as a fraction of the sample's side.
-    pub crop_centre_offset: f64,
-    /// What the metrics are over.
-    pub note: String,
-}
-
-/// How often the network confuses front and back (`facing_error_deg` over 90).
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct Facing {
-    pub median_error_deg: f64,
-    pub flipped_fraction: f64,
-    pub n: usize,
-}
-
-impl Facing {
-    fn of(mut errors: Vec<f64>) -> Facing {
-        errors.sort_by(|a, b| a.total_cmp(b));
-        let n = errors.len();
-        Facing {
-            median_error_deg: errors.get(n / 2).copied().unwrap_or(f64::NAN),
-            flipped_fraction: errors.iter().filter(|&&e| e > 90.0).count() as f64 / n.max(1) as f64,
-            n,
+            occlusion: None,
         }
     }
 }
@@ -308,6 +139,11 @@ pub fn evaluate(opts: &EvalOptions, progress: EvalProgress<'_>) -> Result<EvalRe
     }
     let views = flip::views(opts.flip_test, &mapper);
     let pipeline_mode = opts.pose != PoseModelChoice::Off;
+    if opts.occlusion.is_some() && !pipeline_mode {
+        return Err(TrainError::Options(
+            "occluded renders need the pose model (the whole pipeline)".into(),
+        ));
+    }
     // On the samples' own crops a conditioned network gets evidence drawn from the
     // ground truth through the noise model, as in training (fixed seed); in pipeline
     // mode it gets the pose model's.
@@ -336,6 +172,7 @@ pub fn evaluate(opts: &EvalOptions, progress: EvalProgress<'_>) -> Result<EvalRe
             ckpt,
             opts.flip_test,
             &opts.pose,
+            opts.occlusion,
         )?)
     } else {
         None
@@ -454,7 +291,13 @@ pub fn evaluate(opts: &EvalOptions, progress: EvalProgress<'_>) -> Result<EvalRe
             ),
             None => guided_note,
         },
-        pipeline: stage.is_some().then(|| pstats.report(totals.samples)),
+        pipeline: stage.is_some().then(|| {
+            let mut r = pstats.report(totals.samples);
+            if let Some(o) = opts.occlusion {
+                r.note = format!("DIAGNOSTIC, renders occluded ({o:?}); {}", r.note);
+            }
+            r
+        }),
         by_pose_source: totals
             .by_source
             .iter()
@@ -539,102 +382,6 @@ fn guided_stage(
     };
     let gopts = guided_options(prior.map(|(p, _)| p));
     Ok((Some((reg, gopts)), note))
-}
-
-/// The network of exported weights or of a training checkpoint, and the file's
-/// metadata.
-fn load_weights(path: &Path) -> Result<(DenseBodyNet, HashMap<String, String>), TrainError> {
-    require_file("network weights", path)?;
-    let bad = |e| TrainError::input(path, e);
-    let meta = densebody_net::checkpoint::read_metadata(path).map_err(bad)?;
-    let net = if meta.contains_key("train_state") {
-        densebody_net::checkpoint::load_checkpoint(path)
-            .map_err(bad)?
-            .0
-    } else {
-        DenseBodyNet::load(path).map_err(bad)?
-    };
-    Ok((net, meta))
-}
-
-/// The network's input for sample `s` in `view`, resized to the network's `r`, with
-/// the sample's pose evidence `ev` (mirrored with the view) where the network takes
-/// it.
-fn net_input(
-    s: &Sample,
-    r: usize,
-    view: View,
-    kind: densebody_net::InputKind,
-    ev: Option<&densebody_net::PoseEvidence>,
-) -> Result<Vec<f32>, TrainError> {
-    let side = s.resolution as u32;
-    let img = image::RgbImage::from_raw(side, side, s.image.clone()).ok_or_else(|| {
-        TrainError::Sample {
-            index: s.meta.index,
-            problem: "the image has the wrong size".into(),
-        }
-    })?;
-    // The crop frame is normalised to the crop, so a resized image keeps its map.
-    let img = if s.resolution == r {
-        img
-    } else {
-        image::imageops::resize(
-            &img,
-            r as u32,
-            r as u32,
-            image::imageops::FilterType::Triangle,
-        )
-    };
-    let ev = ev.map(|e| flip::view_evidence(e, view));
-    let img = view_image(&img, view);
-    densebody_net::encode_conditioned(kind, r, r, Some(img.as_raw()), ev.as_deref()).map_err(|e| {
-        TrainError::Sample {
-            index: s.meta.index,
-            problem: format!("network input: {e}"),
-        }
-    })
-}
-
-/// One map per sample: the network run on every view of the batch, the views'
-/// maps averaged.
-fn predict(
-    net: &mut DenseBodyNet,
-    enc: &InputEncoder,
-    mapper: &UvMapper,
-    views: &[View],
-    samples: &[Sample],
-    bn_batch_stats: bool,
-) -> Result<Vec<Vec<f32>>, TrainError> {
-    let r = net.cfg.resolution;
-    let c = net.cfg.input.channels();
-    let per = r * r * 3;
-    // Drawn once per sample, mirrored per view.
-    let evidence = samples
-        .iter()
-        .map(|s| enc.evidence(s))
-        .collect::<Result<Vec<_>, _>>()?;
-    let mut outputs = Vec::with_capacity(views.len());
-    for &view in views {
-        let mut data = Vec::with_capacity(samples.len() * r * r * c);
-        for (s, ev) in samples.iter().zip(&evidence) {
-            data.extend(net_input(s, r, view, enc.kind(), ev.as_ref())?);
-        }
-        let x = Tensor::from_vec(samples.len(), r, r, c, data)?;
-        outputs.push(if bn_batch_stats {
-            net.forward_train(&x)?.clone()
-        } else {
-            net.infer(&x)?
-        });
-    }
-    (0..samples.len())
-        .map(|b| {
-            let maps: Vec<Vec<f32>> = outputs
-                .iter()
-                .map(|y| y.data[b * per..(b + 1) * per].to_vec())
-                .collect();
-            Ok(average_views(mapper, views, &maps)?)
-        })
-        .collect()
 }
 
 /// One prediction to score: the network's map and the crop frame it is in.

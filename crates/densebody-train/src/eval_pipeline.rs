@@ -87,6 +87,57 @@ impl EvidenceOracle {
     }
 }
 
+/// Diagnostic: part of every test render taken away before the pose model and
+/// the network see it, to measure what the pipeline makes of limbs out of view
+/// against the truth (the metrics still cover the whole body).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Occlusion {
+    /// The rows from this fraction of the height down painted flat (a desk).
+    Cover(f64),
+    /// The render cut off at this fraction of its height (a frame's edge).
+    Cut(f64),
+}
+
+impl Occlusion {
+    /// Parses `cover:F` or `cut:F`, F in [0.2, 1).
+    pub fn parse(spec: &str) -> Result<Occlusion, String> {
+        let (kind, f) = spec
+            .split_once(':')
+            .ok_or_else(|| format!("{spec}: expected cover:F or cut:F"))?;
+        let f: f64 = f
+            .parse()
+            .map_err(|_| format!("{spec}: {f} is not a number"))?;
+        if !(0.2..1.0).contains(&f) {
+            return Err(format!("{spec}: the fraction must be in [0.2, 1)"));
+        }
+        match kind {
+            "cover" => Ok(Occlusion::Cover(f)),
+            "cut" => Ok(Occlusion::Cut(f)),
+            _ => Err(format!("{spec}: expected cover:F or cut:F")),
+        }
+    }
+
+    /// `rgb` with this occlusion applied (row coordinates unchanged).
+    pub fn apply(&self, mut rgb: RgbImage) -> RgbImage {
+        let (w, h) = rgb.dimensions();
+        let row = |f: f64| ((f * f64::from(h)).round() as u32).clamp(1, h);
+        match *self {
+            Occlusion::Cover(f) => {
+                for y in row(f)..h {
+                    for x in 0..w {
+                        rgb.put_pixel(x, y, image::Rgb(COVER_RGB));
+                    }
+                }
+                rgb
+            }
+            Occlusion::Cut(f) => image::imageops::crop_imm(&rgb, 0, 0, w, row(f)).to_image(),
+        }
+    }
+}
+
+/// The cover's colour: a plain brown, like a desk.
+const COVER_RGB: [u8; 3] = [120, 80, 40];
+
 /// What the pose model and the network made of one test render.
 pub struct Detected {
     /// The network crop around the chosen person, sample pixels.
@@ -106,6 +157,7 @@ pub struct Detected {
 /// The pipeline with its pose model, loaded once.
 pub struct PoseStage {
     pipeline: Pipeline,
+    occlusion: Option<Occlusion>,
 }
 
 impl PoseStage {
@@ -118,6 +170,7 @@ impl PoseStage {
         checkpoint_net: Option<&DenseBodyNet>,
         flip_test: bool,
         pose: &PoseModelChoice,
+        occlusion: Option<Occlusion>,
     ) -> Result<PoseStage, TrainError> {
         let pipe_err = |e: PipelineError| pipeline_error(weights, e);
         let predictor: Box<dyn Predictor> = match checkpoint_net {
@@ -136,7 +189,10 @@ impl PoseStage {
         let pipeline = Pipeline::new(model.clone(), predictor)
             .map_err(pipe_err)?
             .with_pose(pose_model);
-        Ok(PoseStage { pipeline })
+        Ok(PoseStage {
+            pipeline,
+            occlusion,
+        })
     }
 
     /// The network's input side.
@@ -150,6 +206,10 @@ impl PoseStage {
     pub fn run(&self, s: &Sample, name: &Path) -> Result<Result<Detected, f64>, TrainError> {
         let index = s.meta.index;
         let rgb = sample_rgb(s)?;
+        let rgb = match self.occlusion {
+            Some(o) => o.apply(rgb),
+            None => rgb,
+        };
         let photo = Photo {
             path: name.to_path_buf(),
             rgb,
@@ -389,6 +449,23 @@ mod tests {
             frame,
             sample_crop_frame(&s.meta.camera, s.meta.root_depth).expect("own")
         );
+    }
+
+    #[test]
+    fn occlusions_parse_and_take_the_lower_part_away() {
+        assert_eq!(Occlusion::parse("cover:0.55"), Ok(Occlusion::Cover(0.55)));
+        assert_eq!(Occlusion::parse("cut:0.5"), Ok(Occlusion::Cut(0.5)));
+        for bad in ["cover", "cover:x", "cut:0.1", "cut:1", "hide:0.5", ""] {
+            assert!(Occlusion::parse(bad).is_err(), "{bad}");
+        }
+        let img = RgbImage::from_pixel(10, 20, image::Rgb([1, 2, 3]));
+        let covered = Occlusion::Cover(0.5).apply(img.clone());
+        assert_eq!(covered.dimensions(), (10, 20));
+        assert_eq!(covered.get_pixel(4, 9).0, [1, 2, 3]);
+        assert_eq!(covered.get_pixel(4, 10).0, COVER_RGB);
+        assert_eq!(covered.get_pixel(9, 19).0, COVER_RGB);
+        let cut = Occlusion::Cut(0.55).apply(img);
+        assert_eq!(cut.dimensions(), (10, 11));
     }
 
     #[test]

@@ -10,7 +10,9 @@
 mod data;
 mod error;
 mod eval;
+mod eval_net;
 mod eval_pipeline;
+mod eval_report;
 pub mod evidence;
 pub mod evidence_file;
 pub mod input;
@@ -20,7 +22,9 @@ mod train;
 
 pub use data::{build_loss, fill_batch, DataSource};
 pub use error::{ErrorKind, TrainError};
-pub use eval::{evaluate, EvalOptions, EvalProgress, EvalReport, EvidenceOracle, Facing};
+pub use eval::{
+    evaluate, EvalOptions, EvalProgress, EvalReport, EvidenceOracle, Facing, Occlusion,
+};
 pub use train::{
     checkpoint_path, evaluate_set, export_checkpoint, train, weights_metadata, LogLine, Progress,
     TrainOptions, TrainSummary, MONITOR_SEED,

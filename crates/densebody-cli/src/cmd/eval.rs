@@ -4,7 +4,7 @@ use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use densebody_pipeline::PoseModelChoice;
-use densebody_train::{evaluate, EvalOptions, EvalReport, EvidenceOracle};
+use densebody_train::{evaluate, EvalOptions, EvalReport, EvidenceOracle, Occlusion};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::exit::bad_input;
@@ -60,6 +60,12 @@ pub struct Args {
     #[arg(long, value_name = "LIST", hide = true, value_delimiter = ',',
           value_parser = ["2d", "world", "no-dense"], conflicts_with = "no_pose_model")]
     pub oracle: Vec<String>,
+    /// Diagnostic: part of every render taken away before the pose model sees it
+    /// (cover:F paints the rows from F of the height down flat, a desk; cut:F cuts
+    /// the render off there, a frame's edge), to measure the limbs out of view.
+    #[arg(long, value_name = "SPEC", hide = true, value_parser = Occlusion::parse,
+          conflicts_with = "no_pose_model")]
+    pub occlude: Option<Occlusion>,
     /// Diagnostic: also write every sample's numbers (JSON lines) to FILE.
     #[arg(long, value_name = "FILE", hide = true)]
     pub per_sample: Option<PathBuf>,
@@ -85,6 +91,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         landmark_regressor: args.landmark_regressor.clone(),
         per_sample: args.per_sample.is_some(),
+        occlusion: args.occlude,
         oracle: EvidenceOracle {
             landmarks_2d: args.oracle.iter().any(|o| o == "2d"),
             world: args.oracle.iter().any(|o| o == "world"),
