@@ -204,6 +204,34 @@ fn conditioned_weights_need_and_get_the_pose_evidence() {
     }
 }
 
+/// Reconstructs `photo` (a person in part out of view, their `unseen` joint among
+/// those not seen, the hips seen) and returns each leg's (hip, knee, ankle) photo
+/// y, left then right, and the warnings.
+fn legs_of_a_partial_person(photo: &Path, unseen: &str) -> ([(f64, f64, f64); 2], String) {
+    let json = photo.with_extension("json");
+    let r = run(&["reconstruct", s(photo), "-o", s(&json), "--json"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("only part of the person is in view"),
+        "{}",
+        r.stderr
+    );
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let seen = &v["person"]["joints_seen"];
+    assert_eq!(seen[unseen], false, "{seen}");
+    assert_eq!(seen["left_hip"], true, "{seen}");
+    assert_eq!(seen["left_shoulder"], true, "{seen}");
+    let y = |joint: &str| v["joints_2d"][joint][1].as_f64().unwrap();
+    let legs = ["left", "right"].map(|side| {
+        (
+            y(&format!("{side}_hip")),
+            y(&format!("{side}_knee")),
+            y(&format!("{side}_ankle")),
+        )
+    });
+    (legs, r.stderr)
+}
+
 #[test]
 fn a_person_cut_off_at_the_waist_gets_legs_below_the_photo() {
     // The example photo's top 55 %: head to hips. The legs are not in the photo,
@@ -219,29 +247,11 @@ fn a_person_cut_off_at_the_waist_gets_legs_below_the_photo() {
     let upper = image::imageops::crop_imm(&full, 0, 0, w, cut_h).to_image();
     let photo = d.path().join("upper.png");
     upper.save(&photo).unwrap();
-    let json = d.path().join("upper.json");
-    let r = run(&["reconstruct", s(&photo), "-o", s(&json), "--json"]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
-    assert!(
-        r.stderr.contains("only part of the person is in view"),
-        "{}",
-        r.stderr
-    );
-    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
-    let seen = &v["person"]["joints_seen"];
-    assert_eq!(seen["left_ankle"], false, "{seen}");
-    assert_eq!(seen["left_shoulder"], true, "{seen}");
-    let y = |joint: &str| v["joints_2d"][joint][1].as_f64().unwrap();
-    for side in ["left", "right"] {
-        let (hip, knee, ankle) = (
-            y(&format!("{side}_hip")),
-            y(&format!("{side}_knee")),
-            y(&format!("{side}_ankle")),
-        );
-        assert!(hip < f64::from(cut_h), "{side} hip {hip} in the photo");
+    for (hip, knee, ankle) in legs_of_a_partial_person(&photo, "left_ankle").0 {
+        assert!(hip < f64::from(cut_h), "hip {hip} in the photo");
         assert!(
             knee > hip && ankle > knee && ankle > f64::from(cut_h),
-            "{side} leg: hip {hip}, knee {knee}, ankle {ankle}, photo height {cut_h}"
+            "leg: hip {hip}, knee {knee}, ankle {ankle}, photo height {cut_h}"
         );
     }
 }
@@ -265,28 +275,12 @@ fn a_person_behind_a_desk_gets_legs_behind_it() {
     }
     let photo = d.path().join("desk.png");
     img.save(&photo).unwrap();
-    let json = d.path().join("desk.json");
-    let r = run(&["reconstruct", s(&photo), "-o", s(&json), "--json"]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
-    assert!(
-        r.stderr.contains("only part of the person is in view") && r.stderr.contains("hidden"),
-        "{}",
-        r.stderr
-    );
-    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
-    let seen = &v["person"]["joints_seen"];
-    assert_eq!(seen["left_knee"], false, "{seen}");
-    assert_eq!(seen["left_hip"], true, "{seen}");
-    let y = |joint: &str| v["joints_2d"][joint][1].as_f64().unwrap();
-    for side in ["left", "right"] {
-        let (hip, knee, ankle) = (
-            y(&format!("{side}_hip")),
-            y(&format!("{side}_knee")),
-            y(&format!("{side}_ankle")),
-        );
+    let (legs, warnings) = legs_of_a_partial_person(&photo, "left_knee");
+    assert!(warnings.contains("hidden"), "{warnings}");
+    for (hip, knee, ankle) in legs {
         assert!(
             knee > hip + 0.05 * f64::from(h) && ankle > knee && ankle > f64::from(desk_top),
-            "{side} leg: hip {hip}, knee {knee}, ankle {ankle}, desk top {desk_top}"
+            "leg: hip {hip}, knee {knee}, ankle {ankle}, desk top {desk_top}"
         );
     }
 }
