@@ -63,8 +63,10 @@ const SIDE_MARGIN: f64 = 0.1;
 const SIDE_MIN: f64 = 0.3;
 const SIDE_MAX: f64 = 1.5;
 /// The canvas extends at most this many photo heights above and below the photo
-/// for a body that reaches out of it.
-const MAX_OVERHANG: f64 = 1.0;
+/// for a body that reaches out of it (a landscape photo cut at the hips hangs the
+/// legs about one photo height below it; a broken fit must not grow the canvas
+/// without bound).
+const MAX_OVERHANG: f64 = 2.0;
 
 /// SMPL-24 joints of the body's right side (hip, knee, ankle, foot, collar,
 /// shoulder, elbow, wrist, hand).
@@ -414,7 +416,7 @@ mod tests {
     fn large_photos_are_previewed_smaller_and_nan_is_skipped() {
         let photo = RgbImage::new(4096, 1024);
         let crop = square(0.0, 0.0, 4096.0);
-        let pts = [[f32::NAN, 0.0, 0.0], [0.5, -0.5, 0.0], [0.5, 0.5, 0.0]];
+        let pts = [[f32::NAN, 0.0, 0.0], [0.5, -0.5, 0.0], [0.5, 0.9, 0.0]];
         let img = draw_preview(
             &photo,
             &[[0, 1, 2]],
@@ -428,9 +430,9 @@ mod tests {
             }],
         );
         // The photo at 2048 x 512, the side view beside it: no depth range, so its
-        // narrowest, 0.3 x 512. The body reaches to row 1536, far below the photo:
-        // the canvas grows by one photo height at most.
-        assert_eq!(img.dimensions(), (2048 + 154, 1024));
+        // narrowest, 0.3 x 512. The body reaches to row 1946, far below the photo:
+        // the canvas grows by two photo heights at most.
+        assert_eq!(img.dimensions(), (2048 + 154, 512 * 3));
     }
 
     #[test]
