@@ -356,11 +356,16 @@ pub fn fit_guided(
     } else {
         vec![obs.clone()]
     };
-    if opts.repair_swaps {
+    // The landmark slots alone (no dense vertices): what the landmark-only steps
+    // before the solve pose.
+    let landmark_set = {
         let mut set = VertexSet::empty();
         set.k = k;
         set.virt = virt.clone();
-        let rest = guided_init::rest_landmarks(fm, &set);
+        set
+    };
+    if opts.repair_swaps {
+        let rest = guided_init::rest_landmarks(fm, &landmark_set);
         hyps = hyps.iter().map(|h| h.repair_swaps(&rest)).collect();
     }
     let gmm = match &opts.pose_prior {
@@ -374,12 +379,9 @@ pub fn fit_guided(
     let (st, stage_fin, win, stats, world_scale, other) = if let Some(d) = &dense {
         let verts = fm.subsample(&d.usable, opts.fit.subsample);
         let mut st = init::initial_state(fm, &d.tv, &d.w, &verts, k, rotation, scale)?;
-        {
-            let mut set = VertexSet::empty();
-            set.k = k;
-            set.virt = virt.clone();
-            guided_init::align_world_led_limbs(fm, &set, &mut st, &hyps[0]);
-        }
+        // World-led limbs start turned to the world landmarks of the given
+        // labelling (the mirrored one, should it win, starts from the same state).
+        guided_init::align_world_led_limbs(fm, &landmark_set, &mut st, &hyps[0]);
         let mut so = opts.fit.solve_options(fm.num_joints(), st.log_s.exp())?;
         so.gmm = gmm;
         so.c_min = opts.min_robust_scale_m as f64;
