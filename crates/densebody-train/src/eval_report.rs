@@ -67,7 +67,7 @@ pub struct EvalReport {
     /// "network", "fit", "guided_fit".
     pub stage_seconds: BTreeMap<String, f64>,
     pub seconds: f64,
-    /// Per sample, when [`EvalOptions::per_sample`] asks for it (not in the JSON).
+    /// Per sample, when [`crate::EvalOptions::per_sample`] asks for it (not in the JSON).
     #[serde(skip)]
     pub per_sample: Vec<SampleRow>,
 }
