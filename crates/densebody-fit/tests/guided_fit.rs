@@ -448,7 +448,7 @@ fn regressor_must_match_the_model() {
 /// A leg outside the photo: no dense targets on it, its 2D landmarks weakly held
 /// (confidence 0.3, as the pipeline holds the landmark model's guesses past the
 /// frame). The world landmarks are then the only evidence of its depth, and their
-/// gain decides whether the fit follows them: at 10 (the pipeline's) the knee and
+/// gain decides whether the fit follows them: at 30 (the pipeline's) the knee and
 /// ankle land far nearer the truth than at 1, where the prior's straight leg wins,
 /// and the seen body's fit to the dense targets stays as good. Scenes 12 and 21
 /// bend the knee 90 degrees (sideways, backwards), which the solve reaches only
@@ -461,7 +461,7 @@ fn world_gain_gives_a_limb_without_dense_targets_its_depth() {
     let below = fm.vertices_below(&[1]).unwrap();
     let dense_conf: Vec<f32> = below.iter().map(|&b| if b { 0.0 } else { 1.0 }).collect();
     let leg = [25usize, 27, 29, 31];
-    let (mut err1, mut err10, mut err_long) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut err1, mut err30, mut err_long) = (Vec::new(), Vec::new(), Vec::new());
     let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
     for i in 0..24 {
         let mut sc = scene(i, SceneSpec::default());
@@ -500,20 +500,20 @@ fn world_gain_gives_a_limb_without_dense_targets_its_depth() {
                 .sum::<f32>()
                 / 2.0
         };
-        let (g1, g10) = (fit_with(1.0), fit_with(10.0));
-        let (e1, e10) = (leg_error(&g1), leg_error(&g10));
+        let (g1, g30) = (fit_with(1.0), fit_with(30.0));
+        let (e1, e30) = (leg_error(&g1), leg_error(&g30));
         println!(
-            "scene {i}: leg {e1:.1} mm at gain 1, {e10:.1} mm at gain 10; dense residual {:.1} / {:.1} mm",
-            g1.fit.residual_mm, g10.fit.residual_mm
+            "scene {i}: leg {e1:.1} mm at gain 1, {e30:.1} mm at gain 30; dense residual {:.1} / {:.1} mm",
+            g1.fit.residual_mm, g30.fit.residual_mm
         );
         assert!(
-            g10.fit.residual_mm < g1.fit.residual_mm + 3.0,
+            g30.fit.residual_mm < g1.fit.residual_mm + 3.0,
             "scene {i}: the seen body's fit got worse ({} -> {} mm)",
             g1.fit.residual_mm,
-            g10.fit.residual_mm
+            g30.fit.residual_mm
         );
         err1.push(e1);
-        err10.push(e10);
+        err30.push(e30);
         // World landmarks of other proportions (the leg 30 % longer from the
         // hip, directions kept): only directions lead, so the leg and the seen
         // body fit as well as before.
@@ -527,7 +527,7 @@ fn world_gain_gives_a_limb_without_dense_targets_its_depth() {
         let mut kp = sc_long.keypoints.clone();
         let mut g = vec![1.0; 33];
         for &l in &leg {
-            g[l] = 10.0;
+            g[l] = 30.0;
         }
         kp.world_gain = Some(g);
         let o = GuidedOptions {
@@ -550,19 +550,19 @@ fn world_gain_gives_a_limb_without_dense_targets_its_depth() {
         );
         err_long.push(el);
         assert!(
-            gl.fit.residual_mm < g10.fit.residual_mm + 3.0,
+            gl.fit.residual_mm < g30.fit.residual_mm + 3.0,
             "scene {i}: the longer world leg reshaped the body ({} -> {} mm)",
-            g10.fit.residual_mm,
+            g30.fit.residual_mm,
             gl.fit.residual_mm
         );
     }
     assert!(mean(&err_long) < 15.0, "longer world leg: {err_long:?}");
-    let (m1, m10) = (mean(&err1), mean(&err10));
-    assert!(m10 < 15.0, "gain 10: the leg is {m10} mm off ({err10:?})");
-    let worst = err10.iter().copied().fold(0.0, f32::max);
-    assert!(worst < 40.0, "gain 10: a leg {worst} mm off ({err10:?})");
+    let (m1, m30) = (mean(&err1), mean(&err30));
+    assert!(m30 < 15.0, "gain 30: the leg is {m30} mm off ({err30:?})");
+    let worst = err30.iter().copied().fold(0.0, f32::max);
+    assert!(worst < 40.0, "gain 30: a leg {worst} mm off ({err30:?})");
     assert!(
-        m10 < 0.5 * m1,
-        "gain 10 ({m10} mm) against gain 1 ({m1} mm)"
+        m30 < 0.5 * m1,
+        "gain 30 ({m30} mm) against gain 1 ({m1} mm)"
     );
 }

@@ -31,15 +31,17 @@ pub const GUIDED_LANDMARK_WEIGHT: f32 = 1.0;
 /// PA-MPJPE, 0.3: +7 mm; docs/evaluation.md).
 pub const GUIDED_WORLD_WEIGHT: f32 = 0.05;
 /// The world term's gain on the landmarks of the limbs out of view. Those limbs
-/// are left out of the dense term, so nothing but the landmark model's
-/// guess shows their depth; at gain 1 the prior kept them in line with the torso
-/// (on real photos a forward lean laid the whole body out diagonally in depth,
-/// legs trailing a metre behind). A gain above 1 makes them world-led (see
-/// `densebody_fit::Keypoints::world_gain`). On synthetic scenes with a leg without
-/// dense targets the knee and ankle were off by 89.9 mm on average at gain 1,
-/// 11.0 at 3, 10.4 at 10, 10.9 at 20 (docs/evaluation.md): 10 puts the 3D guess
-/// at half the 2D guess's weight.
-pub const OUT_OF_VIEW_WORLD_GAIN: f32 = 0.5 * GUIDED_LANDMARK_WEIGHT / GUIDED_WORLD_WEIGHT;
+/// are left out of the dense term, so nothing but the landmark model's guess shows
+/// their depth; at gain 1 the prior kept them in line with the torso (on real
+/// photos a forward lean laid the whole body out diagonally in depth, legs
+/// trailing a metre behind). A gain above 1 makes them world-led (see
+/// `densebody_fit::Keypoints::world_gain`). 30 puts the 3D guess at 1.5 times
+/// the 2D guess's weight: with the 2D guesses leading (gain 10) a head-and-
+/// shoulders portrait got legs in a running stride, the 2D guesses far past the
+/// frame being foreshortened against the body's bone lengths. On the validation
+/// split with the lower body covered or cut off (`densebody eval --occlude`) gains
+/// 3 to 30 are within 3 mm, 30 the best (docs/evaluation.md).
+pub const OUT_OF_VIEW_WORLD_GAIN: f32 = 1.5 * GUIDED_LANDMARK_WEIGHT / GUIDED_WORLD_WEIGHT;
 
 /// The options the pipeline's guided fit runs with.
 pub fn guided_options(prior: Option<Arc<PosePrior>>) -> GuidedOptions {
