@@ -213,12 +213,7 @@ pub(crate) fn landmark_starts(
         }
     }
     bodies.extend(orientation_from_2d(obs, &p));
-    let rest_lm: Vec<Vector3<f64>> = {
-        let mut s0 = st.clone();
-        s0.rots = vec![Matrix3::identity(); nj];
-        posed_landmarks(fm, set, &s0).0
-    };
-    let owners = segment_owners(fm, set, &rest_lm);
+    let owners = segment_owners(fm, set, &rest_landmarks(fm, set));
     // Each orientation with the prior's limbs, and, with world landmarks, also with
     // the limbs turned to them (better when they are right, worse when a label is
     // wrong): the fit keeps the best.
@@ -252,12 +247,7 @@ pub(crate) fn align_world_led_limbs(fm: &FitModel, set: &VertexSet, st: &mut Sta
     if !(0..NUM_LANDMARKS).any(led) {
         return;
     }
-    let rest_lm: Vec<Vector3<f64>> = {
-        let mut s0 = st.clone();
-        s0.rots = vec![Matrix3::identity(); fm.num_joints()];
-        posed_landmarks(fm, set, &s0).0
-    };
-    let owners: Vec<(usize, Vec<usize>)> = segment_owners(fm, set, &rest_lm)
+    let owners: Vec<(usize, Vec<usize>)> = segment_owners(fm, set, &rest_landmarks(fm, set))
         .into_iter()
         .filter_map(|(j, distal)| {
             let d: Vec<usize> = distal.into_iter().filter(|&l| led(l)).collect();
