@@ -172,3 +172,134 @@ pub fn builtin_clips(model: &BodyModel) -> Result<Vec<MotionClip>, SynthError> {
     }
     Ok(clips)
 }
+
+/// The `format` of a pose-corpus manifest (tools/poses/cmu_corpus.py, docs/poses.md).
+pub const CORPUS_FORMAT: &str = "densebody-pose-corpus/1";
+
+/// The manifest's file name inside a corpus folder.
+pub const CORPUS_MANIFEST: &str = "manifest.json";
+
+/// The splits a corpus may hold; `val` is never drawn by `synth`.
+pub const CORPUS_SPLITS: [&str; 3] = ["train", "val", "test"];
+
+#[derive(Debug, serde::Deserialize)]
+struct CorpusManifest {
+    format: String,
+    clips: Vec<CorpusEntry>,
+}
+
+#[derive(Debug, serde::Deserialize)]
+struct CorpusEntry {
+    /// BVH path relative to the corpus folder.
+    file: String,
+    split: String,
+    /// CMU subject id; `None` where the source names none.
+    #[serde(default)]
+    subject: Option<String>,
+    /// Frames in the file (checked when given).
+    #[serde(default)]
+    frames: Option<usize>,
+}
+
+/// One clip of a pose corpus, as the manifest lists it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CorpusClip {
+    pub path: PathBuf,
+    pub split: String,
+    pub subject: Option<String>,
+    pub frames: Option<usize>,
+}
+
+/// Reads and checks `DIR/manifest.json`: the format, each clip's split and relative
+/// path, no file listed twice and no subject in two splits (held-out subjects never
+/// train). Every error names the manifest.
+pub fn read_corpus_manifest(dir: &Path) -> Result<Vec<CorpusClip>, SynthError> {
+    let path = dir.join(CORPUS_MANIFEST);
+    let bytes = densebody_body::asset::read_limited(&path)?;
+    let m: CorpusManifest = serde_json::from_slice(&bytes)
+        .map_err(|e| SynthError::invalid(&path, format!("not a pose-corpus manifest: {e}")))?;
+    if m.format != CORPUS_FORMAT {
+        return Err(SynthError::invalid(
+            &path,
+            format!("format '{}', expected '{CORPUS_FORMAT}'", m.format),
+        ));
+    }
+    let mut out: Vec<CorpusClip> = Vec::with_capacity(m.clips.len());
+    let mut subject_split: std::collections::HashMap<String, String> = Default::default();
+    for (i, c) in m.clips.into_iter().enumerate() {
+        let bad = |problem: String| {
+            SynthError::invalid(&path, format!("clip {i} ('{}'): {problem}", c.file))
+        };
+        if !CORPUS_SPLITS.contains(&c.split.as_str()) {
+            return Err(bad(format!(
+                "unknown split '{}' (expected train, val or test)",
+                c.split
+            )));
+        }
+        let rel = Path::new(&c.file);
+        if c.file.is_empty()
+            || !rel
+                .components()
+                .all(|k| matches!(k, std::path::Component::Normal(_)))
+        {
+            return Err(bad(
+                "the file must be a relative path inside the corpus".into()
+            ));
+        }
+        let p = dir.join(rel);
+        if out.iter().any(|o| o.path == p) {
+            return Err(bad("listed twice".into()));
+        }
+        if let Some(s) = &c.subject {
+            if let Some(other) = subject_split.insert(s.clone(), c.split.clone()) {
+                if other != c.split {
+                    return Err(bad(format!(
+                        "subject '{s}' is in both the {other} and the {} split",
+                        c.split
+                    )));
+                }
+            }
+        }
+        out.push(CorpusClip {
+            path: p,
+            split: c.split,
+            subject: c.subject,
+            frames: c.frames,
+        });
+    }
+    Ok(out)
+}
+
+/// Loads the clips of `split` from the pose corpus in `dir` (every frame: the
+/// corpus holds distinct poses only). Fails, naming the manifest, if the split has
+/// no clips; naming the BVH file if one is missing, unreadable or not as long as
+/// the manifest says.
+pub fn load_corpus(
+    dir: &Path,
+    model: &BodyModel,
+    split: Split,
+) -> Result<Vec<MotionClip>, SynthError> {
+    let entries = read_corpus_manifest(dir)?;
+    let mine: Vec<&CorpusClip> = entries
+        .iter()
+        .filter(|c| c.split == split.as_str())
+        .collect();
+    if mine.is_empty() {
+        return Err(SynthError::invalid(
+            dir.join(CORPUS_MANIFEST),
+            format!("no clips of the {} split", split.as_str()),
+        ));
+    }
+    mine.into_iter()
+        .map(|c| {
+            let clip = load_bvh_clip(&c.path, model, split, 0.0)?;
+            match c.frames {
+                Some(n) if n != clip.frames.len() => Err(SynthError::invalid(
+                    &c.path,
+                    format!("{} frames, the manifest says {n}", clip.frames.len()),
+                )),
+                _ => Ok(clip),
+            }
+        })
+        .collect()
+}

@@ -19,6 +19,7 @@ const EXAMPLE: &str = "Examples:
   densebody synth -o data/train --count 100000 --seed 1
   densebody synth -o data/test --count 2000 --seed 1 --split test --preview
   densebody synth -o data/mine --count 500 --seed 7 --poses walk.bvh --poses dance.bvh
+  densebody synth -o data/train --count 100000 --seed 1 --pose-corpus data/poses/cmu
   densebody synth --bench --count 400 --jobs 1 --json     # samples/s per core, nothing written";
 
 /// Arguments of `densebody synth`.
@@ -41,8 +42,13 @@ pub struct Args {
     /// names), instead of the packaged CMU clips. Used for the split being generated.
     #[arg(long, value_name = "FILE.bvh")]
     pub poses: Vec<PathBuf>,
+    /// Pose corpus folder (DIR/manifest.json, from tools/poses/fetch_cmu.sh; see
+    /// docs/poses.md): draws from the clips of the split being generated (train or
+    /// test; val is never drawn), instead of the packaged clips. With --poses, both.
+    #[arg(long, value_name = "DIR")]
+    pub pose_corpus: Option<PathBuf>,
     /// Only procedural poses (no motion clips).
-    #[arg(long, conflicts_with = "poses")]
+    #[arg(long, conflicts_with_all = ["poses", "pose_corpus"])]
     pub procedural_only: bool,
     /// Image side in pixels.
     #[arg(long, value_name = "R", default_value_t = 256)]
@@ -96,7 +102,24 @@ fn pose_sources(args: &Args, model: &BodyModel, split: Split) -> anyhow::Result<
     if args.procedural_only {
         return Ok(poses);
     }
-    if args.poses.is_empty() {
+    if let Some(dir) = &args.pose_corpus {
+        if !dir.is_dir() {
+            return Err(bad_input(format!(
+                "--pose-corpus {}: no such folder",
+                dir.display()
+            )));
+        }
+        let corpus = clips::load_corpus(dir, model, split).map_err(bad_input)?;
+        tracing::info!(
+            "{}: {} {} clips, {} poses",
+            dir.display(),
+            corpus.len(),
+            split.as_str(),
+            corpus.iter().map(|c| c.frames.len()).sum::<usize>()
+        );
+        poses.clips.extend(corpus);
+    }
+    if args.poses.is_empty() && args.pose_corpus.is_none() {
         poses.clips = clips::builtin_clips(model).context("packaged CMU clips")?;
         if poses.clips.is_empty() {
             tracing::warn!("no packaged motion clips found in {} (install assimp-testmodels): procedural poses only", clips::CMU_DIR);
