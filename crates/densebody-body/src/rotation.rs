@@ -9,9 +9,20 @@ pub fn axis_angle_to_matrix(aa: [f32; 3]) -> Matrix3<f32> {
 }
 
 /// Rotation matrix to axis-angle (rotation vector). The input is re-orthonormalised.
+///
+/// Beyond about 120 degrees (trace below 0) the axis read from the matrix's
+/// antisymmetric part loses its precision, and near half a turn it points anywhere
+/// (or is NaN, when the f32 trace rounds below -1). There the rotation goes through
+/// a unit quaternion instead, which is stable at every angle. Smaller rotations keep
+/// the direct path, so their results are unchanged bit for bit.
 pub fn matrix_to_axis_angle(m: &Matrix3<f32>) -> [f32; 3] {
     let r = Rotation3::from_matrix_eps(m, 1e-7, 50, Rotation3::identity());
     let v = r.scaled_axis();
+    if r.matrix().trace() >= 0.0 && v.iter().all(|x| x.is_finite()) {
+        return [v.x, v.y, v.z];
+    }
+    let q = UnitQuaternion::from_rotation_matrix(&r);
+    let v = q.scaled_axis();
     [v.x, v.y, v.z]
 }
 
@@ -29,6 +40,33 @@ pub fn quat_to_axis_angle(q: &UnitQuaternion<f32>) -> [f32; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn extreme_angles_give_finite_axis_angles() {
+        // Rotations by almost nothing and by almost half a turn: in f32 the trace can
+        // round past 3 or -1, where the angle's acos is NaN.
+        let mut bad = 0;
+        for i in 0..20_000 {
+            let t = i as f32 * 0.618_034;
+            let axis = Vector3::new(t.sin(), (1.7 * t).cos(), (0.3 * t).sin() + 0.1).normalize();
+            let small = 1e-6 + 1e-3 * ((i % 997) as f32 / 997.0);
+            let angle = if i % 2 == 0 {
+                small
+            } else {
+                std::f32::consts::PI - small
+            };
+            let m = *Rotation3::new(axis * angle).matrix();
+            let v = matrix_to_axis_angle(&m);
+            if !v.iter().all(|x| x.is_finite()) {
+                bad += 1;
+                continue;
+            }
+            // Same rotation back (the axis of a half turn may flip sign).
+            let back = axis_angle_to_matrix(v);
+            assert!((back - m).abs().max() < 1e-3, "{m:?} -> {v:?}");
+        }
+        assert_eq!(bad, 0, "non-finite axis-angles");
+    }
 
     #[test]
     fn axis_angle_round_trip() {
