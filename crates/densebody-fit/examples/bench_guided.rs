@@ -3,8 +3,13 @@
 //! shipped pose prior.
 //!
 //! ```text
-//! cargo run --release -p densebody-fit --example bench_guided -- [--fits 20] [--case all]
+//! cargo run --release -p densebody-fit --example bench_guided -- [--fits 20] [--case all] \
+//!     [--prior FILE] [--poses DIR]
 //! ```
+//! `--prior FILE`: another pose prior than the shipped one (e.g. one learned by the
+//! `learn_pose_prior` example on the CMU corpus); `--poses DIR`: the test poses from
+//! every `*.bvh` in DIR (every 7th frame, e.g. the corpus's held-out subjects,
+//! `data/poses/cmu/test`; docs/poses.md) instead of the DeepMimic test clips.
 //! Cases: `exact` (exact 2D + world), `2d` (exact 2D only), `noisy` (2 % noise, 10 %
 //! pair swaps, 30 % unseen, noisy world), `dense` (noisy dense vertices + noisy
 //! landmarks: the timing case), `denseonly` (the plain dense fit of the same
@@ -21,16 +26,36 @@ use densebody_fit::landmark_testing::{
 };
 use densebody_fit::{fit_guided, FitModel, GuidedOptions, PosePrior};
 use rand::{Rng, SeedableRng};
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-fn test_poses(model: &BodyModel) -> Vec<Pose> {
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/poses/deepmimic");
+fn test_poses(model: &BodyModel, dir: Option<&Path>) -> Vec<Pose> {
+    let files: Vec<PathBuf> = match dir {
+        Some(d) => {
+            let mut f: Vec<PathBuf> = std::fs::read_dir(d)
+                .unwrap_or_else(|e| panic!("{}: {e}", d.display()))
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "bvh"))
+                .collect();
+            f.sort();
+            assert!(!f.is_empty(), "{}: no .bvh files", d.display());
+            f
+        }
+        None => {
+            let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/poses/deepmimic");
+            ["humanoid3d_run", "humanoid3d_punch", "humanoid3d_dance_b"]
+                .iter()
+                .map(|c| Path::new(dir).join(format!("{c}.bvh")))
+                .collect()
+        }
+    };
     let mut out = Vec::new();
-    for clip in ["humanoid3d_run", "humanoid3d_punch", "humanoid3d_dance_b"] {
-        let p = std::path::Path::new(dir).join(format!("{clip}.bvh"));
-        let b = bvh::load(&p).expect("clip loads");
-        let m = bvh::retarget(&b, model, model.fit_rig, &[], clip).expect("retargets");
+    for p in files {
+        let name = p.display().to_string();
+        let b = bvh::load(&p).unwrap_or_else(|e| panic!("{e}"));
+        let m =
+            bvh::retarget(&b, model, model.fit_rig, &[], &name).unwrap_or_else(|e| panic!("{e}"));
         out.extend(m.poses.into_iter().step_by(7));
     }
     out
@@ -44,11 +69,14 @@ fn median(v: &mut [f64]) -> f64 {
 fn main() {
     let mut fits = 20usize;
     let mut case = "all".to_string();
+    let (mut prior_file, mut poses_dir) = (None::<PathBuf>, None::<PathBuf>);
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
             "--fits" => fits = args.next().and_then(|v| v.parse().ok()).unwrap_or(fits),
             "--case" => case = args.next().unwrap_or(case),
+            "--prior" => prior_file = args.next().map(PathBuf::from),
+            "--poses" => poses_dir = args.next().map(PathBuf::from),
             _ => {}
         }
     }
@@ -64,8 +92,19 @@ fn main() {
         env!("CARGO_MANIFEST_DIR"),
         "/../../assets/pose/pose_prior.safetensors"
     );
-    let prior = Arc::new(PosePrior::load(std::path::Path::new(prior_path), &fm).expect("prior"));
-    let poses = test_poses(&model);
+    let prior_file = prior_file.unwrap_or_else(|| PathBuf::from(prior_path));
+    let prior = Arc::new(PosePrior::load(&prior_file, &fm).unwrap_or_else(|e| panic!("{e}")));
+    let poses = test_poses(&model, poses_dir.as_deref());
+    println!(
+        "prior {}; {} test poses from {}",
+        prior_file.display(),
+        poses.len(),
+        poses_dir
+            .as_deref()
+            .map_or("the DeepMimic test clips".into(), |d| d
+                .display()
+                .to_string())
+    );
     let cases: Vec<&str> = if case == "all" {
         vec!["exact", "2d", "noisy", "swapped", "dense", "denseonly"]
     } else {
