@@ -45,6 +45,10 @@ pub struct Outcome {
     /// of the person's box height of the detected one (PCK against the landmark
     /// model: does the fit follow the evidence?); keypoint-guided fits only.
     pub landmark_pck: Option<[f64; 2]>,
+    /// The fitted body's 24 SMPL-named joints (`SMPL24_NAMES` order) as the
+    /// reconstruction JSON's `joints_3d`: metres, the crop's view axes (x right,
+    /// y down, z away from the camera), origin arbitrary.
+    pub joints_3d: Vec<[f32; 3]>,
     /// Wall time of each stage of this reconstruction.
     pub times: StageTimes,
 }

@@ -83,8 +83,28 @@ fn off_photo(l: &Landmark, width: u32, height: u32) -> bool {
 pub fn in_view(person: &Person, width: u32, height: u32) -> [bool; NUM_LANDMARKS] {
     std::array::from_fn(|i| {
         person.landmarks.get(i).is_some_and(|l| {
-            !off_photo(l, width, height)
-                && (l.visibility >= SEEN || person.mask_at(l.x, l.y) >= MASK_THRESHOLD)
+            !off_photo(l, width, height) && (l.visibility >= SEEN || on_mask(person, l))
+        })
+    })
+}
+
+/// How far from a landmark (a share of the larger side of the person's landmark
+/// box) the mask may lie for the landmark to count as on it. A limb's end sits at
+/// the mask's edge, and the mask thins out on dark clothes against a dark floor:
+/// a woman sitting on the floor in black leggings had her knee 5 % of her size
+/// off the mask (the real-photo benchmark, docs/evaluation.md).
+pub const MASK_REACH: f32 = 0.08;
+
+/// Whether the person's mask covers the landmark or a point within
+/// [`MASK_REACH`] of it.
+fn on_mask(person: &Person, l: &Landmark) -> bool {
+    let reach = MASK_REACH * person.landmark_box(0.0).map_or(0.0, |b| b[2].max(b[3]));
+    const STEPS: i32 = 2;
+    (-STEPS..=STEPS).any(|j| {
+        (-STEPS..=STEPS).any(|i| {
+            let (dx, dy) = (i as f32 / STEPS as f32, j as f32 / STEPS as f32);
+            dx * dx + dy * dy <= 1.0
+                && person.mask_at(l.x + dx * reach, l.y + dy * reach) >= MASK_THRESHOLD
         })
     })
 }
@@ -286,8 +306,13 @@ pub fn keypoints_in_crop(
 /// those limbs where nothing of them shows, and near a body-like pose.
 pub const OUT_OF_VIEW_CONFIDENCE: f32 = 0.3;
 
-/// [`keypoints_in_crop`] for the guided fit: landmarks that are not seen because
-/// they are out of view (`in_view`) count with [`OUT_OF_VIEW_CONFIDENCE`].
+/// [`keypoints_in_crop`] for the guided fit. Hidden means hidden: a landmark in
+/// view (`in_view`: inside the photo, and visible or on the person's mask) counts
+/// as seen, at its presence, whatever its visibility, since the landmark model
+/// gives low visibility to limbs it sees poorly (dark legs on a dark floor, the far
+/// arm of a person lying down) and nothing else shows where they are; on the
+/// real-photo benchmark that took the mean PA-MPJPE from 130 to 107 mm. Landmarks
+/// out of view count with [`OUT_OF_VIEW_CONFIDENCE`].
 pub fn fit_keypoints(
     landmarks: &[Landmark],
     seen: &[bool; NUM_LANDMARKS],
@@ -299,6 +324,9 @@ pub fn fit_keypoints(
     for (i, l) in landmarks.iter().enumerate().take(NUM_LANDMARKS) {
         if !seen[i] && !in_view[i] && l.x.is_finite() && l.y.is_finite() {
             kp.confidence[i] = OUT_OF_VIEW_CONFIDENCE;
+        }
+        if in_view[i] && l.x.is_finite() && l.y.is_finite() {
+            kp.confidence[i] = l.presence.clamp(0.0, 1.0);
         }
     }
     kp
@@ -486,6 +514,17 @@ mod tests {
         // Fewer landmarks than 33: the missing ones are out of view.
         let short = person_with(standing()[..20].to_vec());
         assert!(!in_view(&short, 100, 100)[25]);
+        // A hidden landmark just past the mask's edge is within reach of it (the
+        // landmark box is 80 px tall: reach 6.4 px); one farther off is not.
+        let mut l = standing();
+        l[25].visibility = 0.05;
+        l[26].visibility = 0.05;
+        l[25].y = 48.0;
+        l[26].y = 60.0;
+        let p = person_with(l);
+        assert!(p.mask_at(50.0, 48.0) < 0.2, "off the mask itself");
+        let v = in_view(&p, 100, 100);
+        assert!(v[25] && !v[26], "{:?}", &v[25..27]);
     }
 
     #[test]
@@ -528,7 +567,10 @@ mod tests {
         assert_eq!(kp.confidence[27], OUT_OF_VIEW_CONFIDENCE, "below the photo");
         assert_eq!(kp.confidence[26], OUT_OF_VIEW_CONFIDENCE, "hidden");
         assert_eq!(kp.confidence[28], 0.0, "no position");
-        assert_eq!(kp.confidence[13], 0.0, "unseen, in view");
+        assert_eq!(
+            kp.confidence[13], 0.9,
+            "unseen, in view: seen, at its presence"
+        );
         assert_eq!(kp.confidence[25], 0.9, "seen");
         assert_eq!(kp.points_2d[27], [-0.5, 0.3]);
         assert!(kp.world_gain.is_none());

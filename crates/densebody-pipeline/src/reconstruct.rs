@@ -345,6 +345,11 @@ impl Pipeline {
             person: None,
             landmark_error_px: reprojection_px,
             landmark_pck,
+            joints_3d: fit
+                .smpl24_input
+                .iter()
+                .map(|p| p.map(|v| v / fit.scale))
+                .collect(),
             times,
         })
     }

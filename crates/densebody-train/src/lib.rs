@@ -12,6 +12,7 @@ mod error;
 mod eval;
 mod eval_net;
 mod eval_pipeline;
+pub mod eval_real;
 mod eval_report;
 pub mod evidence;
 pub mod evidence_file;
@@ -25,6 +26,7 @@ pub use error::{ErrorKind, TrainError};
 pub use eval::{
     evaluate, EvalOptions, EvalProgress, EvalReport, EvidenceOracle, Facing, Occlusion,
 };
+pub use eval_real::{evaluate_real, RealOptions, RealReport};
 pub use train::{
     checkpoint_path, evaluate_set, export_checkpoint, train, weights_metadata, LogLine, Progress,
     TrainOptions, TrainSummary, MONITOR_SEED,

@@ -4,7 +4,11 @@ use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use densebody_pipeline::PoseModelChoice;
-use densebody_train::{evaluate, EvalOptions, EvalReport, EvidenceOracle, Occlusion};
+use densebody_train::eval_real::JointErrors;
+use densebody_train::{
+    evaluate, evaluate_real, EvalOptions, EvalReport, EvidenceOracle, Occlusion, RealOptions,
+    RealReport,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::exit::bad_input;
@@ -14,15 +18,32 @@ const EXAMPLE: &str = "Examples:
   densebody eval --data data/test                       # the whole pipeline, shipped weights
   densebody eval --data data/test --no-pose-model       # the network on each sample's own crop
   densebody eval --data data/test --weights runs/default/final.safetensors --json
-  densebody eval --data data/test --limit 100 --no-fit  # network + re-sampling only";
+  densebody eval --data data/test --limit 100 --no-fit  # network + re-sampling only
+  tools/real3d/fetch.py -o data/real3d                  # photos with motion-capture joints
+  densebody eval --real data/real3d --mirror            # the real-photo 3D benchmark";
 
 /// Arguments of `densebody eval`.
 #[derive(clap::Args)]
 #[command(after_help = EXAMPLE)]
 pub struct Args {
     /// Test dataset written by `densebody synth --split test`.
-    #[arg(long, value_name = "DIR")]
-    pub data: PathBuf,
+    #[arg(
+        long,
+        value_name = "DIR",
+        required_unless_present = "real",
+        conflicts_with = "real"
+    )]
+    pub data: Option<PathBuf>,
+    /// The real-photo 3D benchmark: a folder with real3d.json (photos with
+    /// motion-capture joints, written by tools/real3d/fetch.py); the whole pipeline
+    /// runs on each photo and its 12 limb joints are scored against the truth,
+    /// beside a flat skeleton and the pose model's world landmarks.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["no_pose_model", "oracle", "occlude", "no_fit"])]
+    pub real: Option<PathBuf>,
+    /// With --real: also reconstruct every photo mirrored and report how far the
+    /// mirrored-back body is from the first (PA-MPJPE).
+    #[arg(long, requires = "real")]
+    pub mirror: bool,
     /// Network weights (default: $DENSEBODY_WEIGHTS, else the shipped weights).
     #[arg(long, value_name = "W.safetensors")]
     pub weights: Option<PathBuf>,
@@ -75,6 +96,12 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if let Some(dir) = &args.real {
+        return run_real(&args, dir);
+    }
+    let Some(data) = args.data.clone() else {
+        anyhow::bail!("--data or --real is required");
+    };
     let weights = match &args.weights {
         Some(p) => p.clone(),
         None => densebody_pipeline::default_weights().map_err(bad_input)?,
@@ -97,18 +124,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             world: args.oracle.iter().any(|o| o == "world"),
             no_dense: args.oracle.iter().any(|o| o == "no-dense"),
         },
-        ..EvalOptions::new(weights, args.data.clone())
+        ..EvalOptions::new(weights, data)
     };
-    let pb = if std::io::stderr().is_terminal() {
-        ProgressBar::new(0)
-    } else {
-        ProgressBar::hidden()
-    };
-    if let Ok(style) =
-        ProgressStyle::with_template("{bar:40} {pos}/{len} samples, {per_sec}, eta {eta}")
-    {
-        pb.set_style(style);
-    }
+    let pb = progress_bar("samples");
     let mut cb = |done: u64, total: u64| {
         pb.set_length(total);
         pb.set_position(done);
@@ -210,4 +228,105 @@ fn print_table(report: &EvalReport) {
             m.surface_error_mm, m.mpjpe_mm, m.pa_mpjpe_mm
         );
     }
+}
+
+fn progress_bar(unit: &str) -> ProgressBar {
+    let pb = if std::io::stderr().is_terminal() {
+        ProgressBar::new(0)
+    } else {
+        ProgressBar::hidden()
+    };
+    if let Ok(style) = ProgressStyle::with_template(&format!(
+        "{{bar:40}} {{pos}}/{{len}} {unit}, {{per_sec}}, eta {{eta}}"
+    )) {
+        pb.set_style(style);
+    }
+    pb
+}
+
+fn run_real(args: &Args, dir: &std::path::Path) -> anyhow::Result<()> {
+    let opts = RealOptions {
+        dir: dir.to_path_buf(),
+        weights: args.weights.clone(),
+        pose: match &args.pose_model {
+            Some(d) => PoseModelChoice::Dir(d.clone()),
+            None => PoseModelChoice::Default,
+        },
+        flip_test: !args.no_flip_test,
+        mirror: args.mirror,
+        limit: args.limit.map(|n| usize::try_from(n).unwrap_or(usize::MAX)),
+    };
+    let pb = progress_bar("photos");
+    let mut cb = |done: u64, total: u64| {
+        pb.set_length(total);
+        pb.set_position(done);
+    };
+    let report = evaluate_real(&opts, &mut cb).map_err(crate::exit::train)?;
+    pb.finish_and_clear();
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_real(&report);
+    }
+    Ok(())
+}
+
+fn print_real(r: &RealReport) {
+    println!(
+        "{} of {} photos reconstructed ({}); weights {}",
+        r.reconstructed, r.photos, r.data, r.weights
+    );
+    println!("12 limb joints, root-relative (mm): MPJPE / PA-MPJPE");
+    let e = |e: Option<JointErrors>| match e {
+        Some(e) => format!("{:>6.1} / {:>6.1}", e.mpjpe_mm, e.pa_mpjpe_mm),
+        None => format!("{:>15}", "-"),
+    };
+    println!(
+        "{:<48} {:>15} {:>15} {:>15} {:>15} {:>8}",
+        "photo", "fit", "world", "flat", "floor", "mirror"
+    );
+    let mirror = |m: Option<f64>| m.map_or("-".to_string(), |m| format!("{m:.1}"));
+    for row in &r.rows {
+        println!(
+            "{:<48} {} {} {} {} {:>8}",
+            row.photo,
+            e(row.fit),
+            e(row.world),
+            e(Some(row.flat)),
+            e(row.floor),
+            mirror(row.mirror_pa_mm)
+        );
+        for note in &row.notes {
+            println!("    note: {note}");
+        }
+    }
+    for (name, m) in r
+        .per_dataset
+        .iter()
+        .map(|(k, v)| (format!("mean {k}"), v))
+        .chain([("mean".to_string(), &r.mean)])
+    {
+        println!(
+            "{:<48} {} {} {} {} {:>8}",
+            name,
+            e(Some(m.fit)),
+            e(Some(m.world)),
+            e(Some(m.flat)),
+            e(Some(m.floor)),
+            mirror(m.mirror_pa_mm)
+        );
+    }
+    println!(
+        "fit below the flat skeleton (PA-MPJPE) on {} of {} photos",
+        r.below_flat, r.reconstructed
+    );
+    let o = r.mean.depth_order;
+    let share = |s: [usize; 2]| format!("{} of {}", s[0], s[1]);
+    println!(
+        "limb bones in the right depth order (true depth change over {:.0} cm): fit {}, world landmarks {}, landmark z {}",
+        100.0 * densebody_train::eval_real::ORDER_MIN_DEPTH_M,
+        share(o.fit),
+        share(o.world),
+        share(o.landmark_z)
+    );
 }
