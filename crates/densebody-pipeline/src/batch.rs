@@ -15,9 +15,7 @@ use std::sync::Mutex;
 pub const IMAGE_EXTENSIONS: [&str; 3] = ["jpg", "jpeg", "png"];
 
 use crate::error::{ErrorKind, PipelineError};
-use crate::staging::{
-    commit_temps, discard_temps, prepare_temps, remove_stale_temps, write_atomic,
-};
+use crate::staging::{remove_stale_temps, write_atomic, Staged};
 
 /// Batch-level errors (per-file errors go into the report instead).
 #[derive(Debug, thiserror::Error)]
@@ -388,26 +386,22 @@ fn run_item(item: &BatchItem, opts: &RunOptions, op: &dyn ItemOp) -> ReportEntry
         exit_code: 0,
         people: Vec::new(),
     };
-    let io = |what: &str, path: &Path, e: std::io::Error| {
-        PipelineError::Failed(format!("{what} {}: {e}", path.display()))
-    };
     let result = (|| -> Result<Option<ItemInfo>, PipelineError> {
-        for o in &item.outputs {
-            remove_stale_temps(o).map_err(|e| io("cannot clean temp files next to", o, e))?;
-        }
         if opts.resume && is_complete(item) {
+            // A complete item's final names exist; temps of a killed run may too.
+            for o in &item.outputs {
+                remove_stale_temps(o).map_err(|e| {
+                    PipelineError::Failed(format!(
+                        "cannot clean temp files next to {}: {e}",
+                        o.display()
+                    ))
+                })?;
+            }
             return Ok(None);
         }
-        for o in &item.outputs {
-            if let Some(dir) = o.parent() {
-                std::fs::create_dir_all(dir)
-                    .map_err(|e| io("cannot create output folder", dir, e))?;
-            }
-        }
-        let temps = prepare_temps(&item.outputs)
-            .map_err(|e| io("cannot create a temp folder next to", &item.outputs[0], e))?;
+        let staged = Staged::prepare(&item.outputs)?;
         let info = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            op.process(item, &temps)
+            op.process(item, staged.temps())
         })) {
             Ok(r) => r,
             Err(p) => Err(PipelineError::Failed(format!(
@@ -415,37 +409,13 @@ fn run_item(item: &BatchItem, opts: &RunOptions, op: &dyn ItemOp) -> ReportEntry
                 item.input.display(),
                 panic_text(&p)
             ))),
-        };
-        let info = match info {
-            Ok(info) => info,
-            Err(e) => {
-                discard_temps(&temps);
-                return Err(e);
-            }
-        };
+        }?;
         if opts.slow_ms > 0 {
             // Test hook (DENSEBODY_TEST_SLOW_MS): widens the window in which a kill
             // finds temp files on disk.
             std::thread::sleep(std::time::Duration::from_millis(opts.slow_ms));
         }
-        for (t, o) in temps.iter().zip(&item.outputs) {
-            if !t.is_file() {
-                discard_temps(&temps);
-                return Err(PipelineError::Failed(format!(
-                    "internal error: {} was not written",
-                    o.display()
-                )));
-            }
-        }
-        let pairs: Vec<(PathBuf, PathBuf)> = temps
-            .iter()
-            .cloned()
-            .zip(item.outputs.iter().cloned())
-            .collect();
-        commit_temps(&pairs).map_err(|e| {
-            discard_temps(&temps);
-            io("cannot move into place the outputs of", &item.input, e)
-        })?;
+        staged.commit()?;
         Ok(Some(info))
     })();
     match result {
@@ -488,5 +458,4 @@ pub fn write_report(path: &Path, report: &BatchReport) -> Result<(), BatchError>
 }
 
 #[cfg(test)]
-#[path = "batch_tests.rs"]
 mod tests;

@@ -15,7 +15,11 @@
 //! # Ok::<(), densebody_pipeline::PipelineError>(())
 //! ```
 
+// Deny, not forbid: `shared_model` allows the `unsafe impl` of yoke's derive.
+#![deny(unsafe_code)]
+
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use densebody_body::BodyModel;
 use densebody_net::PoseEvidence;
@@ -36,7 +40,9 @@ pub mod people;
 pub mod predictor;
 pub mod preview;
 mod reconstruct;
+mod shared_model;
 pub mod staging;
+mod to_files;
 
 pub use error::{ErrorKind, PipelineError, Result};
 pub use guide::{
@@ -50,8 +56,10 @@ pub use options::{
 pub use outcome::{Outcome, PersonInfo, StageTimes};
 pub use people::{keypoints_in_crop, PersonChoice};
 pub use predictor::{NetPredictor, Predictor, TemplatePredictor};
+pub use to_files::{all_people_outputs, PhotoOp};
 
 use framing::NormBox;
+use shared_model::SharedFitModel;
 
 /// A fit residual (mm) above which the result is reported as poor.
 pub const POOR_RESIDUAL_MM: f64 = 40.0;
@@ -106,8 +114,8 @@ fn load_pose_from(
 
 /// Everything loaded once per run.
 pub struct Pipeline {
-    model: &'static BodyModel,
-    fit_model: densebody_fit::FitModel<'static>,
+    /// The body model (shared: `Arc`) and the fitting model prepared on it.
+    shared: SharedFitModel,
     mapper: UvMapper,
     predictor: Box<dyn Predictor>,
     pose: Option<densebody_pose::PoseModel>,
@@ -130,7 +138,7 @@ impl Pipeline {
         if opts.flip_test && !pipeline.mapper.can_flip() {
             tracing::info!(
                 "body model {} has no mirror table: no test-time flip averaging",
-                pipeline.model.name
+                pipeline.model().name
             );
         }
         Ok(pipeline)
@@ -139,11 +147,16 @@ impl Pipeline {
     /// A pipeline around any predictor (e.g. [`TemplatePredictor`] in tests).
     /// Refuses a predictor trained on another UV layout than the model's.
     pub fn new(model: BodyModel, predictor: Box<dyn Predictor>) -> Result<Pipeline> {
-        // The model lives for the whole process; leaking it lets the prepared fitting
-        // model borrow it without a self-referential struct.
-        let model: &'static BodyModel = Box::leak(Box::new(model));
-        let fit_model = densebody_fit::FitModel::new(model)
-            .map_err(|e| PipelineError::BadInput(format!("body model {}: {e}", model.name)))?;
+        Pipeline::with_shared_model(Arc::new(model), predictor)
+    }
+
+    /// [`Pipeline::new`] on a body model shared with the caller.
+    pub fn with_shared_model(
+        model: Arc<BodyModel>,
+        predictor: Box<dyn Predictor>,
+    ) -> Result<Pipeline> {
+        let shared = SharedFitModel::new(model)?;
+        let model = shared.model();
         let name = predictor.weights_name().unwrap_or_default();
         let mapper = UvMapper::for_model(model, predictor.resolution() as usize).map_err(|e| {
             PipelineError::BadInput(format!(
@@ -160,8 +173,7 @@ impl Pipeline {
             }
         }
         Ok(Pipeline {
-            model,
-            fit_model,
+            shared,
             mapper,
             predictor,
             pose: None,
@@ -184,7 +196,7 @@ impl Pipeline {
             self.guide = None;
             return Ok(self);
         };
-        let guide = Guide::load(&dir, self.model, &self.fit_model)?;
+        let guide = Guide::load(&dir, self.model(), self.fit_model())?;
         self.pose = Some(pose);
         self.guide = Some(guide);
         Ok(self)
@@ -229,7 +241,17 @@ impl Pipeline {
 
     /// The body model in use.
     pub fn model(&self) -> &BodyModel {
-        self.model
+        self.shared.model()
+    }
+
+    /// The body model in use, shared.
+    pub fn shared_model(&self) -> &Arc<BodyModel> {
+        self.shared.shared_model()
+    }
+
+    /// The body model prepared for fitting.
+    pub(crate) fn fit_model(&self) -> &densebody_fit::FitModel<'_> {
+        self.shared.fit_model()
     }
 
     /// Network input and map resolution.
@@ -264,7 +286,7 @@ impl Pipeline {
         world: &[[f32; 3]],
         crop: &CropBox,
     ) -> GuidedEvidence {
-        guide::guided_evidence(&self.fit_model, landmarks, seen, in_view, world, crop)
+        guide::guided_evidence(self.fit_model(), landmarks, seen, in_view, world, crop)
     }
 
     /// The evidence of `person` for the crop `crop`, when the network takes it.

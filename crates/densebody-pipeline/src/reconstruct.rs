@@ -4,6 +4,7 @@
 
 use std::path::Path;
 
+use densebody_fit::FitResult;
 use densebody_net::PoseEvidence;
 use densebody_photo::{load_photo, CropBox, Photo};
 use image::RgbImage;
@@ -130,8 +131,15 @@ impl Pipeline {
                 hidden.join(", ")
             ));
         }
-        let mut outcome =
-            self.fit_and_export(photo, crop, map, Some(&info), opts, outputs, preview)?;
+        let mut outcome = self.fit_and_export(FitRequest {
+            photo,
+            crop,
+            map,
+            person: Some(&info),
+            opts,
+            outputs,
+            preview,
+        })?;
         outcome.times.network_ms = network_ms;
         warnings.append(&mut outcome.warnings);
         outcome.warnings = warnings;
@@ -188,42 +196,63 @@ impl Pipeline {
             other => PipelineError::Failed(other.to_string()),
         })?;
         let network_ms = ms_since(t);
-        let mut outcome =
-            self.fit_and_export(photo, framed.crop, framed.map, None, opts, outputs, preview)?;
+        let mut outcome = self.fit_and_export(FitRequest {
+            photo,
+            crop: framed.crop,
+            map: framed.map,
+            person: None,
+            opts,
+            outputs,
+            preview,
+        })?;
         outcome.first_pass = framed.first_pass;
         outcome.times.network_ms = network_ms;
         Ok(outcome)
     }
 
-    /// Re-samples the map, fits the body model and writes the outputs. Without a
-    /// `person` from the pose model, a fit residual over [`NO_PERSON_RESIDUAL_MM`]
-    /// means no person (the only person test there is then).
-    #[allow(clippy::too_many_arguments)]
-    fn fit_and_export(
-        &self,
-        photo: &Photo,
-        crop: CropBox,
-        map: Vec<f32>,
-        person: Option<&PersonInfo>,
-        opts: &ReconstructOptions,
-        outputs: &[OutputFile],
-        preview: Option<&Path>,
-    ) -> Result<Outcome> {
-        let name = photo.path.display().to_string();
+    /// Re-samples the map and fits the body model (`fit_map`), judges the fit
+    /// (`assess`) and writes the outputs (`write_outputs`).
+    fn fit_and_export(&self, req: FitRequest<'_>) -> Result<Outcome> {
+        let name = req.photo.path.display().to_string();
+        let crop = req.crop;
         let mut times = StageTimes::default();
+        let Fitted {
+            fit,
+            reprojection_px,
+            landmark_pck,
+        } = self.fit_map(&req, &name, &mut times)?;
+        let residual = f64::from(fit.residual_mm);
+        let warnings = assess(&fit, reprojection_px, req.person, name)?;
+        self.write_outputs(&req, &fit, &mut times)?;
+        Ok(Outcome {
+            crop,
+            first_pass: None,
+            fit_residual_mm: residual,
+            warnings,
+            person: None,
+            landmark_error_px: reprojection_px,
+            landmark_pck,
+            times,
+        })
+    }
+
+    /// Re-samples the request's map and fits the body model: keypoint-guided when
+    /// the pose model found the person, else to the map's vertices alone.
+    fn fit_map(&self, req: &FitRequest<'_>, name: &str, times: &mut StageTimes) -> Result<Fitted> {
         let t = std::time::Instant::now();
         let targets = self
             .mapper
-            .resample(&map)
+            .resample(&req.map)
             .map_err(|e| PipelineError::failed(format!("re-sampling the map of {name}"), e))?;
         times.resample_ms = ms_since(t);
         let t = std::time::Instant::now();
-        let fitted = match (person, &self.guide) {
+        let fitted = match (req.person, &self.guide) {
             (Some(p), Some(g)) => {
-                let ev = self.guided_evidence(&p.landmarks, &p.seen, &p.in_view, &p.world, &crop);
+                let ev =
+                    self.guided_evidence(&p.landmarks, &p.seen, &p.in_view, &p.world, &req.crop);
                 let opts = g.options();
                 densebody_fit::fit_guided(
-                    &self.fit_model,
+                    self.fit_model(),
                     &g.regressor,
                     Some((&targets, ev.dense_confidence.as_deref())),
                     &ev.keypoints,
@@ -233,7 +262,7 @@ impl Pipeline {
                     // Map-frame units to photo pixels: half the crop side per unit. Only
                     // the seen landmarks count: the fit also holds the guesses out of view
                     // weakly, but those are no measurement.
-                    let to_px = crop.w / 2.0;
+                    let to_px = req.crop.w / 2.0;
                     let mut errors: Vec<f64> = g
                         .reprojection
                         .iter()
@@ -253,7 +282,7 @@ impl Pipeline {
                 })
             }
             _ => densebody_fit::fit_vertices_prepared(
-                &self.fit_model,
+                self.fit_model(),
                 &targets,
                 None,
                 &densebody_fit::FitOptions::default(),
@@ -267,7 +296,7 @@ impl Pipeline {
             // (e.g. a mirror image) means the prediction is no body at all.
             Err(e @ densebody_fit::FitError::Input(_)) => {
                 return Err(PipelineError::NoPerson {
-                    path: name,
+                    path: name.to_string(),
                     reason: format!("the network's prediction is not a body ({e})"),
                 })
             }
@@ -278,50 +307,36 @@ impl Pipeline {
                 ))
             }
         };
-        let residual = f64::from(fit.residual_mm);
-        if !residual.is_finite() || fit.vertices_input.iter().flatten().any(|v| !v.is_finite()) {
-            return Err(PipelineError::Failed(format!(
-                "the body fit for {name} diverged (non-finite result)"
-            )));
-        }
-        if person.is_none() && residual > NO_PERSON_RESIDUAL_MM {
-            return Err(PipelineError::NoPerson {
-                path: name,
-                reason: format!("no body fits the network's prediction (fit residual {residual:.0} mm, over {NO_PERSON_RESIDUAL_MM} mm)"),
-            });
-        }
-        let mut warnings = Vec::new();
-        if let (Some(px), Some(p)) = (reprojection_px, person) {
-            // With the pose model the landmarks are the evidence; the dense
-            // residual measures the distance to the network's map, which the
-            // keypoint fit is allowed to leave.
-            let h = p.body_box[3].max(p.body_box[2]);
-            if px > POOR_REPROJECTION * h {
-                warnings.push(format!(
-                    "poor result: the fitted body's landmarks are {px:.0} px (median) from the detected ones, over {:.0} % of the person's height",
-                    100.0 * POOR_REPROJECTION
-                ));
-            }
-        } else if residual > POOR_RESIDUAL_MM {
-            warnings.push(format!(
-                "poor result: fit residual {residual:.1} mm (over {POOR_RESIDUAL_MM} mm); is one person fully visible? try --person or --bbox"
-            ));
-        }
+        Ok(Fitted {
+            fit,
+            reprojection_px,
+            landmark_pck,
+        })
+    }
+
+    /// Writes the outputs (and the preview) of a fitted request.
+    fn write_outputs(
+        &self,
+        req: &FitRequest<'_>,
+        fit: &FitResult,
+        times: &mut StageTimes,
+    ) -> Result<()> {
         let ctx = export::ExportContext {
-            model: self.model,
-            fit: &fit,
-            crop,
-            photo,
-            opts,
+            model: self.model(),
+            fit,
+            crop: req.crop,
+            photo: req.photo,
+            opts: req.opts,
             weights: self.predictor.weights_name(),
-            person,
+            person: req.person,
         };
         let t = std::time::Instant::now();
-        export::write_all(&ctx, outputs)?;
+        export::write_all(&ctx, req.outputs)?;
         times.export_ms = ms_since(t);
         let t = std::time::Instant::now();
-        if let Some(p) = preview {
-            let marks: Vec<preview::Mark> = person
+        if let Some(p) = req.preview {
+            let marks: Vec<preview::Mark> = req
+                .person
                 .map(|i| {
                     i.landmarks
                         .iter()
@@ -334,18 +349,70 @@ impl Pipeline {
                         .collect()
                 })
                 .unwrap_or_default();
-            preview::write_preview(p, &photo.rgb, self.model, &fit, &crop, &marks)?;
+            preview::write_preview(p, &req.photo.rgb, self.model(), fit, &req.crop, &marks)?;
             times.preview_ms = ms_since(t);
         }
-        Ok(Outcome {
-            crop,
-            first_pass: None,
-            fit_residual_mm: residual,
-            warnings,
-            person: None,
-            landmark_error_px: reprojection_px,
-            landmark_pck,
-            times,
-        })
+        Ok(())
     }
+}
+
+/// One crop's map to fit and export, with what the outputs need.
+struct FitRequest<'a> {
+    photo: &'a Photo,
+    crop: CropBox,
+    map: Vec<f32>,
+    /// The person the pose model found (it guides the fit), if any.
+    person: Option<&'a PersonInfo>,
+    opts: &'a ReconstructOptions,
+    outputs: &'a [OutputFile],
+    preview: Option<&'a Path>,
+}
+
+/// A fitted body and, with the pose model, how its landmarks agree with the
+/// detected ones (median distance in photo pixels; PCK at 5 and 10 % of the height).
+struct Fitted {
+    fit: FitResult,
+    reprojection_px: Option<f64>,
+    landmark_pck: Option<[f64; 2]>,
+}
+
+/// Whether a fit is a usable body, and its warnings. Without a `person` from the
+/// pose model, a fit residual over [`NO_PERSON_RESIDUAL_MM`] means no person (the
+/// only person test there is then).
+fn assess(
+    fit: &FitResult,
+    reprojection_px: Option<f64>,
+    person: Option<&PersonInfo>,
+    name: String,
+) -> Result<Vec<String>> {
+    let residual = f64::from(fit.residual_mm);
+    if !residual.is_finite() || fit.vertices_input.iter().flatten().any(|v| !v.is_finite()) {
+        return Err(PipelineError::Failed(format!(
+            "the body fit for {name} diverged (non-finite result)"
+        )));
+    }
+    if person.is_none() && residual > NO_PERSON_RESIDUAL_MM {
+        return Err(PipelineError::NoPerson {
+                path: name,
+                reason: format!("no body fits the network's prediction (fit residual {residual:.0} mm, over {NO_PERSON_RESIDUAL_MM} mm)"),
+            });
+    }
+    let mut warnings = Vec::new();
+    if let (Some(px), Some(p)) = (reprojection_px, person) {
+        // With the pose model the landmarks are the evidence; the dense
+        // residual measures the distance to the network's map, which the
+        // keypoint fit is allowed to leave.
+        let h = p.body_box[3].max(p.body_box[2]);
+        if px > POOR_REPROJECTION * h {
+            warnings.push(format!(
+                    "poor result: the fitted body's landmarks are {px:.0} px (median) from the detected ones, over {:.0} % of the person's height",
+                    100.0 * POOR_REPROJECTION
+                ));
+        }
+    } else if residual > POOR_RESIDUAL_MM {
+        warnings.push(format!(
+                "poor result: fit residual {residual:.1} mm (over {POOR_RESIDUAL_MM} mm); is one person fully visible? try --person or --bbox"
+            ));
+    }
+    Ok(warnings)
 }

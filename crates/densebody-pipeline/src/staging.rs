@@ -4,10 +4,114 @@
 //! .mtl) name and reference them correctly. On success the side files and then
 //! the main files are renamed into place (same file system: atomic per file) and
 //! the folder removed; a final main file therefore means a complete output.
+//!
+//! [`Staged`] is the one way the pipeline's callers use this: prepare, write to the
+//! temps, commit; dropped without a commit, the temps go.
 
 use std::path::{Path, PathBuf};
 
 use crate::error::PipelineError;
+use crate::options::OutputFile;
+
+/// Outputs being written under temp names next to their final names. Made by
+/// [`Staged::prepare`], written through [`Staged::temps`] (or
+/// [`Staged::output_files`]), moved into place by [`Staged::commit`]. Dropped
+/// without a commit (an error, a panic), it removes its temps: no partial output
+/// stays behind.
+#[derive(Debug)]
+pub struct Staged {
+    finals: Vec<PathBuf>,
+    temps: Vec<PathBuf>,
+    committed: bool,
+}
+
+/// A file-system error about `path`, as a pipeline failure.
+fn io_error(what: &str, path: &Path, e: std::io::Error) -> PipelineError {
+    PipelineError::Failed(format!("{what} {}: {e}", path.display()))
+}
+
+impl Staged {
+    /// Removes what an earlier (killed) run left for `finals`, creates their
+    /// folders and the temp folders beside them.
+    pub fn prepare(finals: &[PathBuf]) -> Result<Staged, PipelineError> {
+        for o in finals {
+            remove_stale_temps(o).map_err(|e| io_error("cannot clean temp files next to", o, e))?;
+            if let Some(dir) = o.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir)
+                    .map_err(|e| io_error("cannot create output folder", dir, e))?;
+            }
+        }
+        let temps = prepare_temps(finals).map_err(|e| {
+            let first = finals
+                .first()
+                .map(PathBuf::as_path)
+                .unwrap_or(Path::new("."));
+            io_error("cannot create a temp folder next to", first, e)
+        })?;
+        Ok(Staged {
+            finals: finals.to_vec(),
+            temps,
+            committed: false,
+        })
+    }
+
+    /// Where each output is written, in the order of the final names.
+    pub fn temps(&self) -> &[PathBuf] {
+        &self.temps
+    }
+
+    /// The final names.
+    pub fn finals(&self) -> &[PathBuf] {
+        &self.finals
+    }
+
+    /// The outputs for [`crate::Pipeline::reconstruct`]: each final name with its
+    /// temp (the format from the final name; an options error if unknown).
+    pub fn output_files(&self) -> Result<Vec<OutputFile>, PipelineError> {
+        self.finals
+            .iter()
+            .zip(&self.temps)
+            .map(|(f, t)| OutputFile::new(f, t))
+            .collect()
+    }
+
+    /// Moves every output into place. `Err` (and the temps removed) if one was not
+    /// written or a rename fails.
+    pub fn commit(mut self) -> Result<(), PipelineError> {
+        for (t, o) in self.temps.iter().zip(&self.finals) {
+            if !t.is_file() {
+                return Err(PipelineError::Failed(format!(
+                    "internal error: {} was not written",
+                    o.display()
+                )));
+            }
+        }
+        let pairs: Vec<(PathBuf, PathBuf)> = self
+            .temps
+            .iter()
+            .cloned()
+            .zip(self.finals.iter().cloned())
+            .collect();
+        commit_temps(&pairs).map_err(|e| {
+            let first = self
+                .finals
+                .first()
+                .map(PathBuf::as_path)
+                .unwrap_or(Path::new("."));
+            io_error("cannot move into place the outputs beside", first, e)
+        })?;
+        self.committed = true;
+        Ok(())
+    }
+}
+
+impl Drop for Staged {
+    fn drop(&mut self) {
+        if !self.committed {
+            discard_temps(&self.temps);
+        }
+    }
+}
 
 /// Name of the temp folder of outputs with stem `stem` written by process `pid`.
 fn temp_dir_name(stem: &str, pid: u32) -> String {
@@ -184,6 +288,28 @@ mod tests {
         std::fs::write(temps[0].with_file_name("a.bin"), "side").unwrap();
         discard_temps(&temps);
         assert_eq!(std::fs::read_dir(d.path()).unwrap().count(), 0);
+    }
+
+    #[test]
+    fn staged_outputs_commit_or_vanish() {
+        let d = tempfile::tempdir().unwrap();
+        let finals = vec![d.path().join("sub/a.glb"), d.path().join("sub/a.json")];
+        let staged = Staged::prepare(&finals).unwrap();
+        std::fs::write(&staged.temps()[0], "glb").unwrap();
+        drop(staged);
+        assert_eq!(std::fs::read_dir(d.path().join("sub")).unwrap().count(), 0);
+        let staged = Staged::prepare(&finals).unwrap();
+        std::fs::write(&staged.temps()[0], "glb").unwrap();
+        let e = Staged::commit(staged).unwrap_err().to_string();
+        assert!(e.contains("a.json was not written"), "{e}");
+        assert_eq!(std::fs::read_dir(d.path().join("sub")).unwrap().count(), 0);
+        let staged = Staged::prepare(&finals).unwrap();
+        for t in staged.temps() {
+            std::fs::write(t, "x").unwrap();
+        }
+        staged.commit().unwrap();
+        assert!(finals.iter().all(|f| f.is_file()));
+        assert_eq!(std::fs::read_dir(d.path().join("sub")).unwrap().count(), 2);
     }
 
     #[test]

@@ -250,5 +250,4 @@ fn to_photo(c: &Candidate, width: u32, height: u32) -> Option<Detection> {
 }
 
 #[cfg(test)]
-#[path = "detection_tests.rs"]
 mod tests;

@@ -692,7 +692,6 @@ impl PoseModel {
 }
 
 #[cfg(test)]
-#[path = "multi_tests.rs"]
 mod tests;
 
 /// One detector run of the search: the whole photo's raw outputs, or a window's

@@ -352,5 +352,4 @@ impl MeanMetrics {
 }
 
 #[cfg(test)]
-#[path = "metrics_tests.rs"]
 mod tests;

@@ -3,12 +3,8 @@
 use std::path::PathBuf;
 use std::sync::Mutex;
 
-use densebody_pipeline::batch::{
-    self, BatchItem, ItemInfo, PersonReport, ReportEntry, RunOptions, Shard, Status,
-};
-use densebody_pipeline::{
-    output_format, OutputFile, PersonChoice, Pipeline, PipelineError, ReconstructOptions,
-};
+use densebody_pipeline::batch::{self, BatchItem, ReportEntry, RunOptions, Shard, Status};
+use densebody_pipeline::{all_people_outputs, output_format, PhotoOp};
 
 use super::args::{ExportArgs, PipelineArgs};
 use crate::exit::{self, bad_input, CliError};
@@ -105,15 +101,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let mut items = batch::plan(&args.input, &args.output, &files, &formats, shard);
     if args.all_people {
-        // Person 0's files are the photo's main outputs (renamed last, so they mark
-        // it complete for --resume); the others are written beside them.
-        for item in &mut items {
-            item.outputs = item
-                .outputs
-                .iter()
-                .map(|o| batch::person_output(o, 0))
-                .collect();
-        }
+        all_people_outputs(&mut items);
     }
     tracing::info!(
         found = files.len(),
@@ -145,25 +133,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         None
     };
-    let op = |item: &BatchItem, temps: &[PathBuf]| -> Result<ItemInfo, PipelineError> {
-        let pipeline = pipeline
-            .as_ref()
-            .ok_or_else(|| PipelineError::Failed("internal error: pipeline not loaded".into()))?;
-        let files = temps
-            .iter()
-            .zip(&item.outputs)
-            .map(|(t, o)| OutputFile::new(o, t))
-            .collect::<Result<Vec<_>, _>>()?;
-        if args.all_people {
-            return all_people(pipeline, item, &files, &export);
-        }
-        let outcome =
-            pipeline.reconstruct_file(&item.input, &export, PersonChoice::Largest, &files, None)?;
-        Ok(ItemInfo {
-            fit_residual_mm: Some(outcome.fit_residual_mm),
-            warnings: outcome.warnings,
-            people: Vec::new(),
-        })
+    let op = PhotoOp {
+        pipeline: pipeline.as_ref(),
+        export,
+        all_people: args.all_people,
     };
     let bar = progress_bar(items.len() as u64);
     let failures = Mutex::new(Vec::new());
@@ -227,69 +200,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .into());
     }
     Ok(())
-}
-
-/// `--all-people`: every person of the photo, person N's files named
-/// `<stem>.pN.<ext>` beside person 0's in the photo's temp folder (moved into
-/// place with them). One failing person fails the photo, so a photo's outputs are
-/// all there or none.
-fn all_people(
-    pipeline: &Pipeline,
-    item: &BatchItem,
-    files: &[OutputFile],
-    export: &ReconstructOptions,
-) -> Result<ItemInfo, PipelineError> {
-    let photo = densebody_photo::load_photo(&item.input, &pipeline.limits)?;
-    let Some(people) = pipeline.people(&photo)? else {
-        return Err(PipelineError::Options(
-            "--all-people needs the pose model".into(),
-        ));
-    };
-    if people.is_empty() {
-        return Err(PipelineError::NoPerson {
-            path: item.input.display().to_string(),
-            reason: "the person detector found nobody".into(),
-        });
-    }
-    let mut info = ItemInfo::default();
-    for index in 0..people.len() {
-        let outs: Vec<OutputFile> = files
-            .iter()
-            .map(|f| OutputFile {
-                write_to: batch::person_output(&person0_to_base(&f.write_to), index),
-                name: batch::person_output(&person0_to_base(&f.name), index),
-                format: f.format,
-            })
-            .collect();
-        let o = pipeline.reconstruct_person(&photo, &people, index, export, &outs, None)?;
-        if index == 0 {
-            info.fit_residual_mm = Some(o.fit_residual_mm);
-        }
-        info.warnings.extend(
-            o.warnings
-                .into_iter()
-                .map(|w| format!("person {index}: {w}")),
-        );
-        info.people.push(PersonReport {
-            index,
-            person_box: people[index].1,
-            fit_residual_mm: o.fit_residual_mm,
-            outputs: outs.iter().map(|f| f.name.display().to_string()).collect(),
-        });
-    }
-    Ok(info)
-}
-
-/// `a/b.p0.glb` -> `a/b.glb` (the planned person-0 name back to its base).
-fn person0_to_base(p: &std::path::Path) -> PathBuf {
-    let name = p.file_name().unwrap_or_default().to_string_lossy();
-    match name.rsplit_once('.') {
-        Some((stem, ext)) => p.with_file_name(format!(
-            "{}.{ext}",
-            stem.strip_suffix(".p0").unwrap_or(stem)
-        )),
-        None => p.to_path_buf(),
-    }
 }
 
 fn dry_run(items: &[BatchItem], resume: bool, json: bool) -> anyhow::Result<()> {

@@ -3,8 +3,7 @@
 use std::path::PathBuf;
 
 use densebody_photo::{load_photo, PhotoLimits};
-use densebody_pipeline::staging::{commit_temps, discard_temps, prepare_temps, remove_stale_temps};
-use densebody_pipeline::{output_format, OutputFile, PersonChoice};
+use densebody_pipeline::{output_format, PersonChoice};
 
 use super::args::{ExportArgs, PipelineArgs};
 use crate::exit::{bad_input, pipeline as pipeline_error, usage};
@@ -107,49 +106,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     progress(0.1, "loading network and body model");
     let pipeline = args.pipeline.load()?;
     progress(0.3, "predicting and fitting");
-    for p in outputs {
-        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| {
-                anyhow::anyhow!("cannot create output folder {}: {e}", dir.display())
-            })?;
-        }
-        remove_stale_temps(p)?;
-    }
-    let temp_paths = prepare_temps(outputs).map_err(|e| {
-        anyhow::anyhow!(
-            "cannot create a temp folder next to {}: {e}",
-            outputs[0].display()
-        )
-    })?;
-    let temps = temp_paths
-        .iter()
-        .zip(outputs)
-        .map(|(t, p)| OutputFile::new(p, t))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(pipeline_error)?;
     let choice = match (bbox, args.person) {
         (Some(b), _) => PersonChoice::Box(b),
         (None, Some(n)) => PersonChoice::Index(n),
         (None, None) => PersonChoice::Largest,
     };
-    let result = pipeline.reconstruct(&photo, &export, choice, &temps, args.preview.as_deref());
-    let outcome = match result {
-        Ok(o) => o,
-        Err(e) => {
-            discard_temps(&temp_paths);
-            return Err(pipeline_error(e));
-        }
-    };
+    let outcome = pipeline
+        .reconstruct_to(&photo, &export, choice, outputs, args.preview.as_deref())
+        .map_err(pipeline_error)?;
     progress(0.95, "writing outputs");
-    let pairs: Vec<(PathBuf, PathBuf)> = temp_paths
-        .iter()
-        .cloned()
-        .zip(outputs.iter().cloned())
-        .collect();
-    commit_temps(&pairs).map_err(|e| {
-        discard_temps(&temp_paths);
-        anyhow::anyhow!("cannot move the outputs into place: {e}")
-    })?;
     for w in &outcome.warnings {
         eprintln!("warning: {}: {w}", args.photo.display());
     }

@@ -680,5 +680,4 @@ pub(crate) fn sigmoid_into(a: &mut [f32]) {
 }
 
 #[cfg(test)]
-#[path = "ops_tests.rs"]
 mod tests;
