@@ -19,6 +19,7 @@ pub mod fsutil;
 pub mod landmarks;
 pub mod lbs;
 pub mod model;
+pub mod obj_mesh;
 pub mod pickle;
 pub mod poses;
 pub mod rotation;

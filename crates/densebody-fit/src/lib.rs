@@ -28,6 +28,7 @@ mod guided_io;
 mod init;
 mod keypoints;
 mod landmark_learn;
+#[cfg(any(test, feature = "test-support"))]
 pub mod landmark_testing;
 mod landmarks;
 mod linalg;
@@ -38,6 +39,7 @@ mod pose_prior_em;
 mod posing;
 mod prepared;
 mod result;
+pub mod result_file;
 mod solve;
 mod surface;
 pub mod synthetic;
@@ -52,6 +54,7 @@ pub use mesh::{fit_mesh, validate_mesh, MeshFitOptions};
 pub use pose_prior::{mirror_joints, mirror_pose, GmmOptions, PosePrior};
 pub use prepared::{FitModel, DEFAULT_COARSE_SUBSAMPLE, DEFAULT_SUBSAMPLE};
 pub use result::FitResult;
+pub use result_file::{fit_json, fit_npz};
 
 use nalgebra::{Matrix3, Vector3};
 use posing::VertexSet;

@@ -28,6 +28,9 @@ pub enum UvMapError {
     /// A bad parameter (resolution, crop box, option).
     #[error("invalid parameter: {0}")]
     Param(String),
+    /// Data that cannot be encoded into a file format.
+    #[error("cannot encode {0}")]
+    Encode(String),
     /// An error from the body-model crate (e.g. while posing).
     #[error(transparent)]
     Body(#[from] densebody_body::BodyError),

@@ -280,6 +280,54 @@ impl LossMasks {
     }
 }
 
+impl LossMasks {
+    /// The masks as safetensors, for trainers outside this workspace
+    /// (`densebody uvmap masks`, tools/train/gpu, docs/training.md): `weight`,
+    /// `tv_right`, `tv_down` (f32) and `part` (u8), each `[R, R]` row-major, with
+    /// metadata naming the layout, the body model and the options they were made with.
+    pub fn to_safetensors(
+        &self,
+        layout_id: &str,
+        body_model: &str,
+        opts: MaskOptions,
+    ) -> Result<Vec<u8>> {
+        use safetensors::tensor::{Dtype, TensorView};
+        let r = self.resolution;
+        let f32_bytes = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
+        let tensors: Vec<(&str, Dtype, Vec<u8>)> = vec![
+            ("weight", Dtype::F32, f32_bytes(&self.weight)),
+            ("tv_right", Dtype::F32, f32_bytes(&self.tv_right)),
+            ("tv_down", Dtype::F32, f32_bytes(&self.tv_down)),
+            ("part", Dtype::U8, self.part.clone()),
+        ];
+        let encode = |e: safetensors::SafeTensorError| {
+            UvMapError::Encode(format!(
+                "loss masks of layout '{layout_id}' as safetensors: {e}"
+            ))
+        };
+        let views = tensors
+            .iter()
+            .map(|(name, dtype, bytes)| {
+                TensorView::new(*dtype, vec![r, r], bytes).map(|v| (name.to_string(), v))
+            })
+            .collect::<std::result::Result<Vec<_>, _>>()
+            .map_err(encode)?;
+        let meta = std::collections::HashMap::from([
+            ("uv_layout".to_string(), layout_id.to_string()),
+            ("body_model".to_string(), body_model.to_string()),
+            ("resolution".to_string(), r.to_string()),
+            ("joint_boost".to_string(), opts.joint_boost.to_string()),
+            ("joint_radius".to_string(), opts.joint_radius.to_string()),
+            ("part_names".to_string(), self.part_names.join(",")),
+            (
+                "layout".to_string(),
+                "row-major [R, R]; part 255 = outside the UV support".to_string(),
+            ),
+        ]);
+        safetensors::serialize(views, Some(meta)).map_err(encode)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

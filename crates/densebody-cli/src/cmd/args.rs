@@ -1,7 +1,9 @@
 //! Flags shared by `reconstruct` and `batch`, parsed once into the pipeline's typed
 //! options.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+use densebody_body::BodyModel;
 
 use densebody_pipeline::{
     Influences, Pipeline, PipelineOptions, PoseModelChoice, ReconstructOptions, RestPose,
@@ -83,8 +85,7 @@ impl PipelineArgs {
             },
         };
         let pipeline = if self.test_template_predictor {
-            let model = densebody_pipeline::load_body(opts.body.as_deref())
-                .map_err(crate::exit::pipeline)?;
+            let model = load_body(opts.body.as_deref())?;
             let predictor = TemplatePredictor::new(&model, 128).map_err(crate::exit::pipeline)?;
             Pipeline::new(model, Box::new(predictor)).and_then(|p| p.with_pose_choice(&opts.pose))
         } else {
@@ -92,6 +93,12 @@ impl PipelineArgs {
         };
         pipeline.map_err(crate::exit::pipeline)
     }
+}
+
+/// The body model of `--body PATH` (a bad file is exit 3), or the embedded one:
+/// the one loader of every command's `--body`.
+pub fn load_body(path: Option<&Path>) -> anyhow::Result<BodyModel> {
+    densebody_pipeline::load_body(path).map_err(crate::exit::pipeline)
 }
 
 /// How the avatar is exported.

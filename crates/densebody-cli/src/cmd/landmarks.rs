@@ -120,8 +120,7 @@ fn synthesizer(a: &LearnArgs) -> anyhow::Result<Synthesizer> {
         Some(p) if !p.is_file() => {
             return Err(bad_input(format!("--body {}: no such file", p.display())))
         }
-        Some(p) => BodyModel::load(p).map_err(bad_input)?,
-        None => densebody_body::default_model().context("the embedded body model")?,
+        p => super::args::load_body(p.as_deref())?,
     };
     let mut poses = PoseSources::procedural_only(&model).context("procedural poses")?;
     if !a.procedural_only {
@@ -197,10 +196,7 @@ fn set_json(s: &Set) -> serde_json::Value {
 }
 
 fn write_file(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    }
-    std::fs::write(path, bytes).with_context(|| format!("cannot write {}", path.display()))
+    densebody_pipeline::staging::write_atomic(path, bytes).map_err(crate::exit::pipeline)
 }
 
 fn learn(a: LearnArgs) -> anyhow::Result<()> {

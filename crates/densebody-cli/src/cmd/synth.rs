@@ -140,12 +140,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ..SynthConfig::default()
     };
     config.validate().map_err(usage)?;
-    let model = match &args.body {
-        Some(p) => BodyModel::load(p).map_err(bad_input)?,
-        None => {
-            densebody_body::default_model().context("the embedded body model cannot be loaded")?
-        }
-    };
+    let model = super::args::load_body(args.body.as_deref())?;
     let model = Arc::new(model);
     let poses = pose_sources(&args, &model, split)?;
     let clip_names: Vec<String> = poses

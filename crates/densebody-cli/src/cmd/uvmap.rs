@@ -1,13 +1,12 @@
 //! `densebody uvmap`: UV-map tools (the re-sampling error experiment, the training
 //! loss masks for outside trainers).
 
+use super::args::load_body;
 use crate::exit::usage;
 use anyhow::Context;
-use densebody_body::BodyModel;
 use densebody_uvmap::experiment::{measure, sample_bodies, ErrorRow};
 use densebody_uvmap::{layout_for, Layout, MaskOptions, UvMapper, DEFAULT_LAYOUT};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use safetensors::tensor::{Dtype, TensorView};
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
@@ -111,7 +110,7 @@ fn run_masks(a: MasksArgs) -> anyhow::Result<()> {
     if !(a.joint_radius.is_finite() && a.joint_radius > 0.0) {
         return Err(usage("--joint-radius must be a finite number > 0"));
     }
-    let model = densebody_body::default_model().context("loading the embedded body model")?;
+    let model = load_body(None)?;
     let mapper = UvMapper::for_model(&model, a.resolution).context("UV tables")?;
     let opts = MaskOptions {
         joint_radius: a.joint_radius,
@@ -119,33 +118,9 @@ fn run_masks(a: MasksArgs) -> anyhow::Result<()> {
     };
     let m = mapper.loss_masks(&model, opts).context("loss masks")?;
     let r = a.resolution;
-    let f32_bytes = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
-    let tensors: Vec<(&str, Dtype, Vec<u8>)> = vec![
-        ("weight", Dtype::F32, f32_bytes(&m.weight)),
-        ("tv_right", Dtype::F32, f32_bytes(&m.tv_right)),
-        ("tv_down", Dtype::F32, f32_bytes(&m.tv_down)),
-        ("part", Dtype::U8, m.part.clone()),
-    ];
-    let views = tensors
-        .iter()
-        .map(|(name, dtype, bytes)| {
-            TensorView::new(*dtype, vec![r, r], bytes).map(|v| (name.to_string(), v))
-        })
-        .collect::<Result<Vec<_>, _>>()
-        .context("building the mask tensors")?;
-    let meta = std::collections::HashMap::from([
-        ("uv_layout".to_string(), mapper.layout_id().to_string()),
-        ("body_model".to_string(), model.name.clone()),
-        ("resolution".to_string(), r.to_string()),
-        ("joint_boost".to_string(), a.joint_boost.to_string()),
-        ("joint_radius".to_string(), a.joint_radius.to_string()),
-        ("part_names".to_string(), m.part_names.join(",")),
-        (
-            "layout".to_string(),
-            "row-major [R, R]; part 255 = outside the UV support".to_string(),
-        ),
-    ]);
-    let bytes = safetensors::serialize(views, Some(meta)).context("serialising the masks")?;
+    let bytes = m
+        .to_safetensors(mapper.layout_id(), &model.name, opts)
+        .context("serialising the masks")?;
     densebody_pipeline::staging::write_atomic(&a.output, &bytes).map_err(crate::exit::pipeline)?;
     println!(
         "wrote {} ({r}^2, layout {}, {} TV pairs)",
@@ -158,14 +133,6 @@ fn run_masks(a: MasksArgs) -> anyhow::Result<()> {
             .count()
     );
     Ok(())
-}
-
-fn load_model(path: &Option<PathBuf>) -> anyhow::Result<BodyModel> {
-    match path {
-        Some(p) => BodyModel::load(p)
-            .map_err(|e| crate::exit::bad_input(format!("cannot load the body model: {e}"))),
-        None => densebody_body::default_model().context("loading the embedded body model"),
-    }
 }
 
 fn row_json(r: &ErrorRow) -> serde_json::Value {
@@ -197,7 +164,7 @@ fn run_error(a: ErrorArgs) -> anyhow::Result<()> {
             a.pose_sigma
         )));
     }
-    let model = load_model(&a.body)?;
+    let model = load_body(a.body.as_deref())?;
     let kinds: Vec<fn(usize) -> Layout> = match a.layout {
         LayoutChoice::Default => vec![|r| match DEFAULT_LAYOUT {
             Layout::Native => Layout::Native,
