@@ -1,6 +1,7 @@
 //! Training checkpoints (weights + Adam moments + schedule position, so `--resume`
-//! continues bit-for-bit), the shipped-weights export (f16, with recipe metadata) and
-//! the lookup of the default weights.
+//! continues bit-for-bit), and the shipped-weights export (f16, with recipe
+//! metadata). Where the default weights are looked for is the pipeline's
+//! (`densebody_pipeline::assets`).
 //!
 //! A checkpoint is one safetensors file: the network's state dict (f32, PyTorch
 //! names), `adam.m.NAME` / `adam.v.NAME` per parameter (f32, flat, in the net's
@@ -18,9 +19,10 @@ use safetensors::tensor::Dtype;
 use safetensors::SafeTensors;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-/// File name of the shipped default weights (under `assets/weights/`).
+/// File name of the shipped default weights (under `assets/weights/`; the search
+/// order is `densebody_pipeline::assets`).
 pub const DEFAULT_WEIGHTS_FILE: &str = "densebody_default.safetensors";
 
 /// Where training stands: everything besides weights and moments that a resumed
@@ -225,43 +227,6 @@ pub fn export_weights(
     write_atomic(path, &serialise(tensors, meta)?)
 }
 
-/// Places the default weights are looked for, in order: `$DENSEBODY_WEIGHTS`;
-/// `../share/densebody/` and `assets/weights/` next to or above the executable (a
-/// workspace `target/release/densebody` finds the checkout's assets); the source
-/// checkout this crate was built from.
-pub fn default_weights_candidates() -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    if let Some(p) = std::env::var_os("DENSEBODY_WEIGHTS") {
-        out.push(PathBuf::from(p));
-    }
-    if let Some(dir) = std::env::current_exe()
-        .ok()
-        .and_then(|e| e.parent().map(Path::to_path_buf))
-    {
-        out.push(dir.join("../share/densebody").join(DEFAULT_WEIGHTS_FILE));
-        for anc in dir.ancestors().take(4) {
-            out.push(anc.join("assets/weights").join(DEFAULT_WEIGHTS_FILE));
-        }
-    }
-    out.push(
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../assets/weights")
-            .join(DEFAULT_WEIGHTS_FILE),
-    );
-    out
-}
-
-/// The default weights: `$DENSEBODY_WEIGHTS` if set (even if missing, so a wrong
-/// setting is reported rather than silently replaced), else the first existing
-/// [`default_weights_candidates`] entry. `Err` lists the places tried.
-pub fn default_weights_path() -> Result<PathBuf, Vec<PathBuf>> {
-    if let Some(p) = std::env::var_os("DENSEBODY_WEIGHTS") {
-        return Ok(PathBuf::from(p));
-    }
-    let c = default_weights_candidates();
-    c.iter().find(|p| p.is_file()).cloned().ok_or(c)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -443,18 +408,5 @@ mod tests {
             let e = crate::WeightsFile::open(&bad).unwrap_err().to_string();
             assert!(e.contains(&bad.display().to_string()), "{e}");
         }
-    }
-
-    #[test]
-    fn default_weights_env_wins() {
-        // Only this test touches the variable in this crate.
-        std::env::set_var("DENSEBODY_WEIGHTS", "/nonexistent/w.safetensors");
-        assert_eq!(
-            default_weights_path().unwrap(),
-            PathBuf::from("/nonexistent/w.safetensors")
-        );
-        std::env::remove_var("DENSEBODY_WEIGHTS");
-        let c = default_weights_candidates();
-        assert!(c.iter().all(|p| p.ends_with(DEFAULT_WEIGHTS_FILE)));
     }
 }

@@ -57,7 +57,7 @@ pub mod schedule;
 pub mod tensor;
 pub mod weights;
 
-pub use checkpoint::{default_weights_path, DEFAULT_WEIGHTS_FILE};
+pub use checkpoint::DEFAULT_WEIGHTS_FILE;
 pub use infer::InferNet;
 pub use input::{
     encode_conditioned, encode_input, InputKind, PoseEvidence, HEATMAP_LANDMARKS, POSE_CHANNELS,

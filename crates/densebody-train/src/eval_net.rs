@@ -23,14 +23,15 @@ pub(crate) fn load_weights(
     require_file("network weights", path)?;
     let bad = |e| TrainError::input(path, e);
     let meta = densebody_net::checkpoint::read_metadata(path).map_err(bad)?;
-    let net = if meta.contains_key("train_state") {
-        densebody_net::checkpoint::load_checkpoint(path)
+    if meta.contains_key("train_state") {
+        let net = densebody_net::checkpoint::load_checkpoint(path)
             .map_err(bad)?
-            .0
-    } else {
-        DenseBodyNet::load(path).map_err(bad)?
-    };
-    Ok((net, meta))
+            .0;
+        return Ok((net, meta));
+    }
+    // Exported weights: the one opener every other reader uses.
+    let w = densebody_net::WeightsFile::open(path).map_err(bad)?;
+    Ok((w.net, w.metadata.into_iter().collect()))
 }
 
 /// The network's input for sample `s` in `view`, resized to the network's `r`, with
