@@ -1,5 +1,7 @@
 //! The `densebody` binary: one photo (or a folder of photos) to a rigged avatar.
 
+#![forbid(unsafe_code)]
+
 use clap::{Parser, Subcommand};
 
 mod cmd;

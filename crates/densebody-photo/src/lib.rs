@@ -4,6 +4,8 @@
 //! Limits are checked from the header before any pixel is decoded, so a
 //! decompression bomb costs a few hundred bytes of reading, not gigabytes.
 
+#![forbid(unsafe_code)]
+
 use std::io::Cursor;
 use std::path::{Path, PathBuf};
 

@@ -28,6 +28,7 @@ pub mod sample;
 pub mod shade;
 pub mod shard;
 pub mod stream;
+#[cfg(any(test, feature = "test-support"))]
 pub mod testmodel;
 mod vec3;
 

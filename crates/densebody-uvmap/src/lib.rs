@@ -22,6 +22,7 @@ pub mod masks;
 mod pack;
 pub mod raster;
 pub mod resample;
+#[cfg(any(test, feature = "test-support"))]
 pub mod synthetic;
 
 pub use crop::{CropBox, CropFrame, Intrinsics};
