@@ -22,6 +22,8 @@ is reported.
 import argparse
 import json
 import os
+import shutil
+import stat
 import sys
 
 ap = argparse.ArgumentParser()
@@ -72,7 +74,6 @@ check("add-on enabled", module in bpy.context.preferences.addons, module)
 check("operator registered", hasattr(bpy.ops.import_scene, "densebody_photo"))
 prefs = bpy.context.preferences.addons[module].preferences
 import importlib  # noqa: E402
-import shutil  # noqa: E402
 
 runner = importlib.import_module(module + ".runner")
 if args.densebody:
@@ -135,8 +136,6 @@ new_mesh = next((o for o in new if o.type == "MESH"), None)
 check("no shape keys unless asked", new_mesh is not None and new_mesh.data.shape_keys is None)
 
 # 2b. Several photos at once (files + directory, as the file browser passes them).
-import shutil
-
 multi = os.path.join(args.workdir, "multi")
 os.makedirs(multi, exist_ok=True)
 for n in ("alice", "bob"):
@@ -218,8 +217,6 @@ if args.bvh and arm is not None:
 
 # 6. The background runner (the modal UI path polls it): progress lines are parsed,
 # the program's error line is what the user sees.
-import stat
-
 fake = os.path.join(args.workdir, "fake_densebody.sh")
 with open(fake, "w") as f:
     f.write("#!/bin/sh\necho 'progress: 0.50 fitting' >&2\necho 'warning: x' >&2\necho 'error: photo p.jpg is broken' >&2\nexit 3\n")

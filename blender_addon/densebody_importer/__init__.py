@@ -32,9 +32,9 @@ if "bpy" in locals():
     importlib.reload(retarget)  # noqa: F821
     importlib.reload(operators)  # noqa: F821
 else:
-    from . import runner, retarget, operators  # noqa: F401
+    from . import operators, retarget, runner  # noqa: F401
 
-import bpy
+import bpy  # noqa: E402 (after the reload block: Blender's add-on reload idiom)
 
 classes = operators.CLASSES
 

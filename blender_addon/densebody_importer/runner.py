@@ -48,7 +48,7 @@ def _make_executable(path):
             mode = os.stat(path).st_mode
             os.chmod(path, mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
         except OSError as e:
-            raise DensebodyNotFound(f"the bundled densebody program {path!r} is not executable and cannot be made so: {e}")
+            raise DensebodyNotFound(f"the bundled densebody program {path!r} is not executable and cannot be made so: {e}") from e
 
 
 def find_binary(configured="", addon_dir=ADDON_DIR):
@@ -82,7 +82,7 @@ def check_binary(path):
     try:
         st = os.stat(path)
     except OSError as e:
-        raise DensebodyNotFound(f"densebody program {path!r}: {e}")
+        raise DensebodyNotFound(f"densebody program {path!r}: {e}") from e
     key = (path, st.st_size, st.st_mtime_ns)
     if key not in _checked:
         _checked[key] = _run_version(path)

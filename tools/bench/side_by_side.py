@@ -16,7 +16,12 @@ tools/.venv-torch/bin/python (set up: python3 -m venv tools/.venv-torch &&
 tools/.venv-torch/bin/pip install torch onnx onnxruntime; a few GB). The densebody binary defaults to target/release/densebody.
 Ratios are densebody time / torch time (< 1 means densebody is faster).
 """
-import argparse, json, os, subprocess, sys, time
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 TORCH_REF = os.path.join(ROOT, "tools", "bench", "torch_reference.py")
@@ -125,7 +130,9 @@ def main():
         for _ in range(a.rounds):
             runs["ours"].append(ours(a.densebody, "infer", res, 1, a.reps))
             runs["onnx"].append(torch(a.torch_python, "onnx", res, 1, a.reps))
-        med = lambda k: sorted(r["median"] for r in runs[k])[len(runs[k]) // 2]
+        def med(k, runs=runs):
+            return sorted(r["median"] for r in runs[k])[len(runs[k]) // 2]
+
         o = dict(min=min(r["min"] for r in runs["ours"]), median=med("ours"))
         t = dict(min=min(r["min"] for r in runs["onnx"]), median=med("onnx"))
         print(f"infer {res}^2 b1 vs onnxruntime: densebody {o['min']*1e3:.1f} / {o['median']*1e3:.1f} ms, "

@@ -34,10 +34,9 @@ import warnings
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+import densebody_torch as dbt  # noqa: E402
 import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
-
-import densebody_torch as dbt  # noqa: E402
 
 DEFAULT_THREADS = 2
 

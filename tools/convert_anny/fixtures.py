@@ -10,15 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-
 from anny_source import TO_GLTF
 
 
 def package_pose(parents, rest_joints, rest_verts, dense_weights, theta, translation):
     """Poses with anny's code. All inputs glTF-frame float64 numpy; returns (verts, joints)."""
-    import roma
     import anny.skinning.skinning as skinning
     import anny.utils.kinematics as kinematics
+    import roma
 
     j = len(parents)
     chain = kinematics.get_kinematic_chain(parents)

@@ -17,7 +17,6 @@ import sys
 
 import numpy as np
 import onnxruntime as ort
-
 from tflite_runtime.interpreter import Interpreter, OpResolverType
 
 # auto = TFLite's default CPU path (XNNPACK delegate, what MediaPipe uses);

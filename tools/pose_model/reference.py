@@ -117,13 +117,13 @@ def run_mediapipe(rgb):
         out["roi"] = None
     if r.pose_landmarks is not None:
         out["pose_landmarks"] = [
-            {"index": i, "name": NAMES[i], "x_px": f(l.x * w), "y_px": f(l.y * h), "z": f(l.z),
-             "visibility": f(l.visibility), "presence": f(l.presence)}
-            for i, l in enumerate(r.pose_landmarks.landmark)]
+            {"index": i, "name": NAMES[i], "x_px": f(p.x * w), "y_px": f(p.y * h), "z": f(p.z),
+             "visibility": f(p.visibility), "presence": f(p.presence)}
+            for i, p in enumerate(r.pose_landmarks.landmark)]
         out["pose_world_landmarks"] = [
-            {"index": i, "name": NAMES[i], "x_m": f(l.x), "y_m": f(l.y), "z_m": f(l.z),
-             "visibility": f(l.visibility), "presence": f(l.presence)}
-            for i, l in enumerate(r.pose_world_landmarks.landmark)]
+            {"index": i, "name": NAMES[i], "x_m": f(p.x), "y_m": f(p.y), "z_m": f(p.z),
+             "visibility": f(p.visibility), "presence": f(p.presence)}
+            for i, p in enumerate(r.pose_world_landmarks.landmark)]
     if r.segmentation_mask is not None:
         out["segmentation_mask"] = mask_summary(np.asarray(r.segmentation_mask, np.float32))
     return out, (np.asarray(r.segmentation_mask, np.float32) if r.segmentation_mask is not None else None)
@@ -361,8 +361,8 @@ def main():
         rep["pose_flag"] = r["pose_flag"]
         rep["refinement"] = {"kernel_size": REFINE_KERNEL, "min_confidence": REFINE_MIN_CONF}
         lm, wl = r["lm"], r["world"]
-        rep["pose_landmarks"] = [{"index": i, "x_px": f(l[0]), "y_px": f(l[1]), "z": f(l[2]),
-                                  "visibility": f(l[3]), "presence": f(l[4])} for i, l in enumerate(lm)]
+        rep["pose_landmarks"] = [{"index": i, "x_px": f(p[0]), "y_px": f(p[1]), "z": f(p[2]),
+                                  "visibility": f(p[3]), "presence": f(p[4])} for i, p in enumerate(lm)]
         rep["pose_world_landmarks"] = [{"index": i, "x_m": f(v[0]), "y_m": f(v[1]), "z_m": f(v[2])}
                                        for i, v in enumerate(wl)]
         rep["segmentation_mask"] = mask_summary(r["mask"])

@@ -224,7 +224,7 @@ def cmd_k8s(a):
     check(any(4 in r["onExitCodes"]["values"] for r in fail_index), "exit code 4 does not fail the index")
     check("backoffLimitPerIndex" in spec, "no backoffLimitPerIndex (FailIndex needs it)")
     with open(log, encoding="utf-8", errors="replace") as f:
-        lines = [l for l in f if l.startswith("densebody-argv: ")]
+        lines = [line for line in f if line.startswith("densebody-argv: ")]
     check(lines, f"{log}: no densebody-argv line")
     slurm = shlex.split(lines[0][len("densebody-argv: "):])
     if extra:
