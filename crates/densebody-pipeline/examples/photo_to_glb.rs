@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use densebody_pipeline::{OutputFile, PersonChoice, Pipeline, PipelineOptions, ReconstructOptions};
+use densebody_pipeline::{PersonChoice, Pipeline, PipelineOptions, ReconstructOptions};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args_os().skip(1).map(PathBuf::from);
@@ -12,32 +12,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         return Err("usage: photo_to_glb PHOTO OUT.glb".into());
     };
     let pipeline = Pipeline::load(&PipelineOptions::default())?;
+    let image = densebody_photo::load_photo(&photo, &pipeline.limits)?;
     // Written under a temp name first and renamed: a reader never sees half a file.
-    let temp = densebody_pipeline::staging::prepare_temps(std::slice::from_ref(&out))?;
-    let outputs = [OutputFile::new(&out, &temp[0])?];
-    match pipeline.reconstruct_file(
-        &photo,
+    let outcome = pipeline.reconstruct_to(
+        &image,
         &ReconstructOptions::default(),
         PersonChoice::Largest,
-        &outputs,
+        std::slice::from_ref(&out),
         None,
-    ) {
-        Ok(outcome) => {
-            densebody_pipeline::staging::commit_temps(&[(temp[0].clone(), out.clone())])?;
-            println!(
-                "{} -> {} (fit residual {:.1} mm)",
-                photo.display(),
-                out.display(),
-                outcome.fit_residual_mm
-            );
-            for w in outcome.warnings {
-                eprintln!("warning: {w}");
-            }
-            Ok(())
-        }
-        Err(e) => {
-            densebody_pipeline::staging::discard_temps(&temp);
-            Err(e.into())
-        }
+    )?;
+    println!(
+        "{} -> {} (fit residual {:.1} mm)",
+        photo.display(),
+        out.display(),
+        outcome.fit_residual_mm
+    );
+    for w in outcome.warnings {
+        eprintln!("warning: {w}");
     }
+    Ok(())
 }
