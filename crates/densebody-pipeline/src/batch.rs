@@ -229,8 +229,8 @@ pub struct ItemInfo {
 pub struct PersonReport {
     /// Index from the left, as in the output names (`<stem>.p<index>.<ext>`).
     pub index: usize,
-    /// x, y, w, h, photo pixels.
-    pub person_box: [f64; 4],
+    /// Serialised as `[x, y, w, h]`, photo pixels.
+    pub person_box: crate::PersonBox,
     pub fit_residual_mm: f64,
     pub outputs: Vec<String>,
 }

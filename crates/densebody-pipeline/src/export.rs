@@ -99,7 +99,7 @@ fn evidence(p: &crate::PersonInfo) -> PersonEvidence {
     PersonEvidence {
         index: p.index,
         count: p.count,
-        person_box: p.body_box.map(|v| v as f32),
+        person_box: p.body_box.to_array().map(|v| v as f32),
         detector_score: p.score,
         landmarks: NamedPoints(landmarks),
         joints_seen: NamedPoints(

@@ -123,10 +123,10 @@ where
     })
 }
 
-/// Frames the person from a user-given box `(x, y, w, h)` in photo pixels (one pass).
+/// Frames the person from a user-given box (one pass).
 pub fn frame_with_box<M, E>(
     img: &RgbImage,
-    bbox: [f64; 4],
+    bbox: crate::PersonBox,
     res: u32,
     margin: f64,
     name: &str,
@@ -135,7 +135,7 @@ pub fn frame_with_box<M, E>(
 where
     E: Into<Box<dyn std::error::Error + Send + Sync>>,
 {
-    let crop = CropBox::around(bbox[0], bbox[1], bbox[2], bbox[3], margin);
+    let crop = bbox.crop(margin);
     let (crop_rgb, map, _) = pass(img, crop, res, name, &mut predict)?;
     Ok(Framed {
         crop,
@@ -232,7 +232,7 @@ mod tests {
         let mut calls = 0;
         let f = frame_with_box(
             &img,
-            [100.0, 100.0, 50.0, 200.0],
+            crate::PersonBox::new(100.0, 100.0, 50.0, 200.0),
             64,
             0.0,
             "b.png",

@@ -37,6 +37,7 @@ pub mod guide;
 pub mod options;
 pub mod outcome;
 pub mod people;
+mod person_box;
 pub mod predictor;
 pub mod preview;
 mod reconstruct;
@@ -55,6 +56,7 @@ pub use options::{
 };
 pub use outcome::{Outcome, PersonInfo, StageTimes};
 pub use people::{keypoints_in_crop, PersonChoice};
+pub use person_box::PersonBox;
 pub use predictor::{NetPredictor, Predictor, TemplatePredictor};
 pub use to_files::{all_people_outputs, PhotoOp};
 
@@ -71,8 +73,8 @@ pub const POOR_REPROJECTION: f64 = 0.05;
 /// A fit residual (mm) above which no body is taken to be in the photo.
 pub const NO_PERSON_RESIDUAL_MM: f64 = 90.0;
 
-/// A person the pose model found, with their box (x, y, w, h, photo pixels).
-pub type FoundPerson = (densebody_pose::Person, [f64; 4]);
+/// A person the pose model found, with their box.
+pub type FoundPerson = (densebody_pose::Person, PersonBox);
 
 /// The default network weights ([`assets`]' search order, shared with `eval`); the
 /// error lists the places tried.

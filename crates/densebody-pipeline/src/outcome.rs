@@ -10,8 +10,8 @@ pub struct PersonInfo {
     pub index: usize,
     /// How many people were found.
     pub count: usize,
-    /// The person's box (x, y, w, h, photo pixels).
-    pub body_box: [f64; 4],
+    /// The person's box.
+    pub body_box: crate::PersonBox,
     /// The 33 landmarks (photo pixels, visibility), BlazePose order.
     pub landmarks: Vec<densebody_pose::Landmark>,
     /// Whether each landmark was seen (visible and inside the photo).

@@ -5,6 +5,8 @@
 use densebody_photo::CropBox;
 use densebody_pose::{Landmark, Person, NUM_LANDMARKS};
 
+use crate::PersonBox;
+
 /// Which person of a photo to reconstruct.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum PersonChoice {
@@ -13,9 +15,9 @@ pub enum PersonChoice {
     Largest,
     /// The N-th person from the left, 0-based.
     Index(usize),
-    /// The person best matching this box (x, y, w, h, photo pixels); without a
-    /// pose model, the box itself frames the crop.
-    Box([f64; 4]),
+    /// The person best matching this box; without a pose model, the box itself
+    /// frames the crop.
+    Box(PersonBox),
 }
 
 /// A landmark counts as seen from this visibility and presence on.
@@ -186,8 +188,9 @@ pub fn seen(person: &Person, width: u32, height: u32) -> [bool; NUM_LANDMARKS] {
 /// edge, or sitting behind a desk) the box grows to the whole body the detector
 /// implies (its crop is centred on the hips and 1.25 times the body's radius), so
 /// the network sees a whole-body crop as in training.
-pub fn body_box(person: &Person, width: u32, height: u32) -> Option<[f64; 4]> {
+pub fn body_box(person: &Person, width: u32, height: u32) -> Option<PersonBox> {
     let seen = seen(person, width, height);
+    // The extent as x0, y0, x1, y1.
     let mut ext: Option<[f64; 4]> = None;
     let mut add = |x: f64, y: f64| {
         ext = Some(match ext {
@@ -227,39 +230,22 @@ pub fn body_box(person: &Person, width: u32, height: u32) -> Option<[f64; 4]> {
         add(cx + r, cy + r);
     }
     let [x0, y0, x1, y1] = ext?;
-    (x1 > x0 && y1 > y0).then_some([x0, y0, x1 - x0, y1 - y0])
+    (x1 > x0 && y1 > y0).then_some(PersonBox::new(x0, y0, x1 - x0, y1 - y0))
 }
 
 /// The index of the chosen person among `boxes` (left to right), or None.
-pub fn choose(boxes: &[[f64; 4]], choice: PersonChoice) -> Option<usize> {
+pub fn choose(boxes: &[PersonBox], choice: PersonChoice) -> Option<usize> {
     match choice {
-        PersonChoice::Largest => (0..boxes.len()).max_by(|&a, &b| {
-            let area = |b: &[f64; 4]| b[2] * b[3];
-            area(&boxes[a]).total_cmp(&area(&boxes[b]))
-        }),
+        PersonChoice::Largest => {
+            (0..boxes.len()).max_by(|&a, &b| boxes[a].area().total_cmp(&boxes[b].area()))
+        }
         PersonChoice::Index(i) => (i < boxes.len()).then_some(i),
         PersonChoice::Box(g) => {
             let best =
-                (0..boxes.len()).max_by(|&a, &b| iou(&boxes[a], &g).total_cmp(&iou(&boxes[b], &g)));
-            best.filter(|&i| iou(&boxes[i], &g) > 0.0)
+                (0..boxes.len()).max_by(|&a, &b| boxes[a].iou(&g).total_cmp(&boxes[b].iou(&g)));
+            best.filter(|&i| boxes[i].iou(&g) > 0.0)
         }
     }
-}
-
-/// Intersection over union of two (x, y, w, h) boxes.
-pub fn iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
-    let iw = (a[0] + a[2]).min(b[0] + b[2]) - a[0].max(b[0]);
-    let ih = (a[1] + a[3]).min(b[1] + b[3]) - a[1].max(b[1]);
-    if iw <= 0.0 || ih <= 0.0 {
-        return 0.0;
-    }
-    let inter = iw * ih;
-    inter / (a[2] * a[3] + b[2] * b[3] - inter)
-}
-
-/// The network crop around a body box.
-pub fn crop_around(b: [f64; 4], margin: f64) -> CropBox {
-    CropBox::around(b[0], b[1], b[2], b[3], margin)
 }
 
 /// The keypoint fit's evidence from a person: landmarks in the map frame of `crop`
@@ -361,30 +347,28 @@ mod tests {
     #[test]
     fn choose_picks_by_size_index_and_box() {
         let boxes = [
-            [0.0, 0.0, 10.0, 20.0],
-            [50.0, 0.0, 30.0, 60.0],
-            [100.0, 0.0, 5.0, 5.0],
+            PersonBox::new(0.0, 0.0, 10.0, 20.0),
+            PersonBox::new(50.0, 0.0, 30.0, 60.0),
+            PersonBox::new(100.0, 0.0, 5.0, 5.0),
         ];
         assert_eq!(choose(&boxes, PersonChoice::Largest), Some(1));
         assert_eq!(choose(&boxes, PersonChoice::Index(2)), Some(2));
         assert_eq!(choose(&boxes, PersonChoice::Index(3)), None);
         assert_eq!(
-            choose(&boxes, PersonChoice::Box([98.0, 0.0, 6.0, 6.0])),
+            choose(
+                &boxes,
+                PersonChoice::Box(PersonBox::new(98.0, 0.0, 6.0, 6.0))
+            ),
             Some(2)
         );
         assert_eq!(
-            choose(&boxes, PersonChoice::Box([500.0, 500.0, 6.0, 6.0])),
+            choose(
+                &boxes,
+                PersonChoice::Box(PersonBox::new(500.0, 500.0, 6.0, 6.0))
+            ),
             None
         );
         assert_eq!(choose(&[], PersonChoice::Largest), None);
-    }
-
-    #[test]
-    fn iou_of_boxes() {
-        let a = [0.0, 0.0, 10.0, 10.0];
-        assert_eq!(iou(&a, &a), 1.0);
-        assert_eq!(iou(&a, &[10.0, 0.0, 10.0, 10.0]), 0.0);
-        assert!((iou(&a, &[5.0, 0.0, 10.0, 10.0]) - 50.0 / 150.0).abs() < 1e-12);
     }
 
     #[test]

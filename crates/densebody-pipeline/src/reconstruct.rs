@@ -12,8 +12,8 @@ use image::RgbImage;
 use crate::framing::{self, FrameError, NormBox};
 use crate::outcome::ms_since;
 use crate::{
-    export, people, preview, FoundPerson, Outcome, OutputFile, PersonChoice, PersonInfo, Pipeline,
-    PipelineError, ReconstructOptions, Result, StageTimes, NO_PERSON_RESIDUAL_MM,
+    export, people, preview, FoundPerson, Outcome, OutputFile, PersonBox, PersonChoice, PersonInfo,
+    Pipeline, PipelineError, ReconstructOptions, Result, StageTimes, NO_PERSON_RESIDUAL_MM,
     POOR_REPROJECTION, POOR_RESIDUAL_MM,
 };
 
@@ -48,7 +48,7 @@ impl Pipeline {
     ) -> Result<Outcome> {
         match self.search_people(photo)? {
             Some((people, pose_times)) => {
-                let boxes: Vec<[f64; 4]> = people.iter().map(|(_, b)| *b).collect();
+                let boxes: Vec<PersonBox> = people.iter().map(|(_, b)| *b).collect();
                 let name = photo.path.display().to_string();
                 if people.is_empty() {
                     return Err(PipelineError::NoPerson {
@@ -107,7 +107,7 @@ impl Pipeline {
         let (w, h) = photo.rgb.dimensions();
         let seen = people::seen(person, w, h);
         let in_view = people::in_view(person, w, h);
-        let crop = people::crop_around(*body_box, framing::DEFAULT_MARGIN);
+        let crop = body_box.crop(framing::DEFAULT_MARGIN);
         let t = std::time::Instant::now();
         let crop_rgb = densebody_photo::crop_resize(&photo.rgb, &crop, self.resolution());
         let evidence = self.evidence_for(person, &seen, &crop)?;
@@ -170,7 +170,7 @@ impl Pipeline {
         &self,
         photo: &Photo,
         opts: &ReconstructOptions,
-        bbox: Option<[f64; 4]>,
+        bbox: Option<PersonBox>,
         outputs: &[OutputFile],
         preview: Option<&Path>,
     ) -> Result<Outcome> {
@@ -277,7 +277,7 @@ impl Pipeline {
                         .collect();
                     errors.sort_by(f64::total_cmp);
                     let px = errors.get(errors.len() / 2).copied();
-                    let h = p.body_box[3];
+                    let h = p.body_box.h;
                     let share = |f: f64| {
                         let n = errors.iter().filter(|&&e| e <= f * h).count();
                         n as f64 / errors.len() as f64
@@ -407,7 +407,7 @@ fn assess(
         // With the pose model the landmarks are the evidence; the dense
         // residual measures the distance to the network's map, which the
         // keypoint fit is allowed to leave.
-        let h = p.body_box[3].max(p.body_box[2]);
+        let h = p.body_box.h.max(p.body_box.w);
         if px > POOR_REPROJECTION * h {
             warnings.push(format!(
                     "poor result: the fitted body's landmarks are {px:.0} px (median) from the detected ones, over {:.0} % of the person's height",

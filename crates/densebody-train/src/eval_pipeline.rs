@@ -1,7 +1,7 @@
 //! The whole pipeline inside `densebody eval` (docs/evaluation.md): on each test
 //! render the pose model finds the people, the largest is taken, the crop comes from
 //! that person's box exactly as `reconstruct` frames it (the pipeline's own
-//! `people::body_box`, `people::crop_around` with `framing::DEFAULT_MARGIN`,
+//! `people::body_box`, `PersonBox::crop` with `framing::DEFAULT_MARGIN`,
 //! `densebody_photo::crop_resize`), and the network runs on that crop through the
 //! pipeline's predictor (`Pipeline::predict`, flip-averaged). The predicted map is
 //! then in the *detected* crop's frame, so it leaves it through a [`CropFrame`]
@@ -22,8 +22,8 @@ use densebody_fit::{Keypoints, LandmarkRegressor};
 use densebody_net::DenseBodyNet;
 use densebody_photo::{CropBox, Photo};
 use densebody_pipeline::{
-    framing, people, GuidedEvidence, NetPredictor, PersonChoice, Pipeline, PipelineError,
-    PoseModelChoice, Predictor,
+    framing, people, GuidedEvidence, NetPredictor, PersonBox, PersonChoice, Pipeline,
+    PipelineError, PoseModelChoice, Predictor,
 };
 use densebody_synth::{sample_crop_frame, Sample};
 use densebody_uvmap::CropFrame;
@@ -226,7 +226,7 @@ impl PoseStage {
             .map_err(fail)?
             .unwrap_or_default();
         let pose_s = t0.elapsed().as_secs_f64();
-        let boxes: Vec<[f64; 4]> = found.iter().map(|(_, b)| *b).collect();
+        let boxes: Vec<PersonBox> = found.iter().map(|(_, b)| *b).collect();
         let Some((person, body_box)) =
             people::choose(&boxes, PersonChoice::Largest).and_then(|i| found.get(i))
         else {
@@ -236,7 +236,7 @@ impl PoseStage {
         let (w, h) = photo.rgb.dimensions();
         let seen = people::seen(person, w, h);
         let in_view = people::in_view(person, w, h);
-        let crop = people::crop_around(*body_box, framing::DEFAULT_MARGIN);
+        let crop = body_box.crop(framing::DEFAULT_MARGIN);
         let crop_rgb = densebody_photo::crop_resize(&photo.rgb, &crop, self.resolution());
         let t1 = Instant::now();
         let evidence = self

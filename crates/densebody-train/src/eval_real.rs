@@ -15,7 +15,7 @@ use std::path::{Component, Path, PathBuf};
 use densebody_body::SMPL24_NAMES;
 use densebody_photo::Photo;
 use densebody_pipeline::{
-    Outcome, PersonChoice, Pipeline, PipelineError, PipelineOptions, PoseModelChoice,
+    Outcome, PersonBox, PersonChoice, Pipeline, PipelineError, PipelineOptions, PoseModelChoice,
     ReconstructOptions,
 };
 use nalgebra::{Rotation3, Vector3};
@@ -82,7 +82,7 @@ struct ManifestPhoto {
     file: String,
     dataset: String,
     joints_3d: BTreeMap<String, [f64; 3]>,
-    person_box: [f64; 4],
+    person_box: PersonBox,
 }
 
 /// One benchmark photo with its truth.
@@ -96,8 +96,8 @@ pub struct RealPhoto {
     pub dataset: String,
     /// The 12 limb joints, camera frame (x right, y down, z forward), metres.
     pub joints: [[f64; 3]; 12],
-    /// The person's box (x, y, w, h, photo pixels): picks them among those found.
-    pub person_box: [f64; 4],
+    /// The person's box: picks them among those found.
+    pub person_box: PersonBox,
 }
 
 /// A benchmark folder: `real3d.json` and the photos it names.
@@ -153,10 +153,11 @@ impl RealSet {
                 joints[k] = *j;
             }
             let b = p.person_box;
-            if !(b.iter().all(|v| v.is_finite()) && b[2] > 0.0 && b[3] > 0.0) {
+            if !b.is_valid() {
                 return Err(bad(format!(
-                    "photo {}: person_box {b:?} is not a box",
-                    p.file
+                    "photo {}: person_box {:?} is not a box",
+                    p.file,
+                    b.to_array()
                 )));
             }
             photos.push(RealPhoto {
@@ -547,8 +548,7 @@ fn evaluate_photo(pipeline: &Pipeline, p: &RealPhoto, mirror: bool) -> Result<Re
             rgb: image::imageops::flip_horizontal(&photo.rgb),
             reoriented: photo.reoriented,
         };
-        let b = p.person_box;
-        let mirrored_box = [f64::from(w) - b[0] - b[2], b[1], b[2], b[3]];
+        let mirrored_box = p.person_box.mirrored(f64::from(w));
         match reconstruct(pipeline, &flipped, mirrored_box)? {
             Ok(o) => {
                 if let Some(m) = limb_joints_of(&o.joints_3d) {
@@ -566,7 +566,7 @@ fn evaluate_photo(pipeline: &Pipeline, p: &RealPhoto, mirror: bool) -> Result<Re
 fn reconstruct(
     pipeline: &Pipeline,
     photo: &Photo,
-    person_box: [f64; 4],
+    person_box: PersonBox,
 ) -> Result<Result<Outcome, String>, TrainError> {
     match pipeline.reconstruct(
         photo,

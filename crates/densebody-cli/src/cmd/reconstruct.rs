@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use densebody_photo::{load_photo, PhotoLimits};
-use densebody_pipeline::{output_format, PersonChoice};
+use densebody_pipeline::{output_format, PersonBox, PersonChoice};
 
 use super::args::{ExportArgs, PipelineArgs};
 use crate::exit::{bad_input, pipeline as pipeline_error, usage};
@@ -47,14 +47,14 @@ pub struct Args {
 }
 
 /// Parses `X,Y,W,H` (photo pixels, W and H > 0).
-pub fn parse_bbox(s: &str) -> Result<[f64; 4], String> {
+pub fn parse_bbox(s: &str) -> Result<PersonBox, String> {
     let v: Vec<f64> = s
         .split(',')
         .map(|p| p.trim().parse::<f64>())
         .collect::<Result<_, _>>()
         .map_err(|_| format!("--bbox {s:?}: expected four numbers X,Y,W,H"))?;
     match v[..] {
-        [x, y, w, h] if v.iter().all(|c| c.is_finite()) && w > 0.0 && h > 0.0 => Ok([x, y, w, h]),
+        [x, y, w, h] if PersonBox::new(x, y, w, h).is_valid() => Ok(PersonBox::new(x, y, w, h)),
         [_, _, _, _] => Err(format!(
             "--bbox {s:?}: W and H must be positive and all values finite"
         )),
@@ -94,7 +94,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // The photo first: a bad photo is reported before the (slower) model loading.
     progress(0.0, "reading photo");
     let photo = load_photo(&args.photo, &PhotoLimits::default()).map_err(bad_input)?;
-    if let Some([x, y, w, h]) = bbox {
+    if let Some(PersonBox { x, y, w, h }) = bbox {
         let (pw, ph) = (f64::from(photo.rgb.width()), f64::from(photo.rgb.height()));
         if x + w <= 0.0 || y + h <= 0.0 || x >= pw || y >= ph {
             return Err(usage(format!(
@@ -154,9 +154,12 @@ mod tests {
 
     #[test]
     fn bbox_parsing() {
-        assert_eq!(parse_bbox("1,2,3,4").unwrap(), [1.0, 2.0, 3.0, 4.0]);
         assert_eq!(
-            parse_bbox(" -5.5, 0,10 ,20").unwrap(),
+            parse_bbox("1,2,3,4").unwrap().to_array(),
+            [1.0, 2.0, 3.0, 4.0]
+        );
+        assert_eq!(
+            parse_bbox(" -5.5, 0,10 ,20").unwrap().to_array(),
             [-5.5, 0.0, 10.0, 20.0]
         );
         for bad in [
