@@ -110,7 +110,6 @@ pub fn mirror_pose(pose: &[f32], partner: &[usize]) -> Vec<f32> {
 impl PosePrior {
     /// Builds a prior from weights, means and covariances (each D x D, D = 3 x
     /// joints), checking sizes, finiteness and positive definiteness.
-    #[allow(clippy::too_many_arguments)]
     pub fn from_components(
         model_name: &str,
         rig_name: &str,

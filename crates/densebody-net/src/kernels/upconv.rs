@@ -340,7 +340,6 @@ pub fn forward(
 
 /// Backward with the phase weights `wc` of the forward: `gw += dL/dw` (HWIO 3x3),
 /// `gx = dL/dx` (overwritten) when given. The bias gradient is the caller's.
-#[allow(clippy::too_many_arguments)]
 pub fn backward(
     g: &ConvGeom,
     x: &[f32],
