@@ -1,7 +1,9 @@
 //! Times single conv kernels (forward, and backward with `--bwd`) on the network's
 //! shapes: `cargo run --release -p densebody-net --example conv_bench -- [--bwd] [FILTER]`
 //! prints min ms and GFLOP/s (of the 3x3 conv as PyTorch counts it) per shape.
-use densebody_net::kernels::conv::{conv_backward, conv_forward, ConvGeom, Epilogue, Workspace};
+use densebody_net::kernels::conv::{
+    conv_backward, conv_forward, ConvGeom, ConvSpec, Epilogue, Workspace,
+};
 use std::time::Instant;
 
 fn main() {
@@ -28,7 +30,15 @@ fn main() {
     ];
     let mut ws = Workspace::new();
     for (n, h, w, cin, cout, k, s, p, up) in shapes {
-        let g = ConvGeom::new(n, h, w, cin, cout, k, s, p, up).expect("valid shape");
+        let spec = ConvSpec {
+            cin,
+            cout,
+            k,
+            stride: s,
+            pad: p,
+            up,
+        };
+        let g = ConvGeom::new(n, h, w, spec).expect("valid shape");
         let label = g.label();
         if filter.as_ref().is_some_and(|f| !label.contains(f.as_str())) {
             continue;

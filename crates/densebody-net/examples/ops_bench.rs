@@ -1,6 +1,6 @@
 //! Times the memory-bound ops (max-pool, batch norm) on the network's training
 //! shapes: `cargo run --release -p densebody-net --example ops_bench`.
-use densebody_net::kernels::{bn, pool};
+use densebody_net::kernels::{bn, pool, Nhwc};
 use std::time::Instant;
 
 fn time(mut f: impl FnMut()) -> f64 {
@@ -15,14 +15,39 @@ fn time(mut f: impl FnMut()) -> f64 {
 
 fn main() {
     let (n, h, w, c) = (16, 64, 64, 64);
+    let dims = Nhwc { n, h, w, c };
     let x: Vec<f32> = (0..n * h * w * c)
         .map(|i| ((i * 7919) % 101) as f32 * 0.01 - 0.5)
         .collect();
     let mut y = vec![0f32; n * 32 * 32 * c];
     let mut idx = vec![0u32; y.len()];
-    let t = time(|| pool::maxpool_forward(&x, n, h, w, c, 3, 2, 1, &mut y, Some(&mut idx)));
+    let t = time(|| {
+        pool::maxpool_forward(
+            &x,
+            dims,
+            pool::Window {
+                k: 3,
+                stride: 2,
+                pad: 1,
+            },
+            &mut y,
+            Some(&mut idx),
+        )
+    });
     println!("pool fwd+idx {h}x{w}x{c} n{n}: {t:.2} ms");
-    let t = time(|| pool::maxpool_forward(&x, n, h, w, c, 3, 2, 1, &mut y, None));
+    let t = time(|| {
+        pool::maxpool_forward(
+            &x,
+            dims,
+            pool::Window {
+                k: 3,
+                stride: 2,
+                pad: 1,
+            },
+            &mut y,
+            None,
+        )
+    });
     println!("pool fwd     {h}x{w}x{c} n{n}: {t:.2} ms");
     for (h, c) in [(64, 64), (128, 16)] {
         let x: Vec<f32> = (0..n * h * h * c)

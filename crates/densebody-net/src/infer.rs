@@ -1,7 +1,7 @@
 //! Inference network: BN folded into conv weights and biases, ReLU and residual adds
 //! fused into the GEMM epilogue, activations in a few reused ping-pong buffers.
 
-use crate::kernels::conv::{self, ConvGeom, Epilogue, Workspace};
+use crate::kernels::conv::{self, ConvGeom, ConvSpec, Epilogue, Workspace};
 use crate::kernels::direct_conv::{self, PackedWeights};
 use crate::kernels::{pool, upconv, upsample};
 use crate::layers::{BatchNorm2d, Conv2d, UpsampleMode};
@@ -12,12 +12,7 @@ use std::sync::Mutex;
 
 /// A conv with its BN folded in.
 struct FConv {
-    cin: usize,
-    cout: usize,
-    k: usize,
-    stride: usize,
-    pad: usize,
-    up: usize,
+    spec: ConvSpec,
     w: Vec<f32>,
     b: Vec<f32>,
     relu: bool,
@@ -40,8 +35,7 @@ impl FConv {
                 b[o] = b[o] * scale[o] + shift[o];
             }
         }
-        let upconv = conv::ConvGeom::new(1, 1, 1, c.cin, c.cout, c.k, c.stride, c.pad, c.up)
-            .is_some_and(|g| upconv::applies(&g));
+        let upconv = conv::ConvGeom::new(1, 1, 1, c.spec()).is_some_and(|g| upconv::applies(&g));
         // The direct kernel applies the BN scale to the sums, so that weights stored
         // in f16 stay exact (`kernels::direct_conv`). An upsampling layer whose
         // weights stream from memory also keeps them for small maps (`run`).
@@ -76,12 +70,7 @@ impl FConv {
         FConv {
             wc,
             direct,
-            cin: c.cin,
-            cout: c.cout,
-            k: c.k,
-            stride: c.stride,
-            pad: c.pad,
-            up: c.up,
+            spec: c.spec(),
             w,
             b,
             relu,
@@ -95,24 +84,14 @@ impl FConv {
         residual: Option<&Tensor>,
         ws: &mut Workspace,
     ) -> Result<(), NetError> {
-        let g = ConvGeom::new(
-            x.n,
-            x.h,
-            x.w,
-            self.cin,
-            self.cout,
-            self.k,
-            self.stride,
-            self.pad,
-            self.up,
-        )
-        .filter(|_| x.c == self.cin)
-        .ok_or_else(|| {
-            NetError::Shape(format!(
-                "inference conv cannot take a {}x{}x{} input",
-                x.h, x.w, x.c
-            ))
-        })?;
+        let g = ConvGeom::new(x.n, x.h, x.w, self.spec)
+            .filter(|_| x.c == self.spec.cin)
+            .ok_or_else(|| {
+                NetError::Shape(format!(
+                    "inference conv cannot take a {}x{}x{} input",
+                    x.h, x.w, x.c
+                ))
+            })?;
         out.resize(g.n, g.ho, g.wo, g.cout);
         let ep = Epilogue {
             bias: Some(&self.b),
@@ -227,7 +206,12 @@ impl InferNet {
         b.resize(a.n, ho, wo, a.c);
         let t =
             crate::profile::scope(|| (format!("pool fwd {}", crate::layers::shape_label(a)), 0.0));
-        pool::maxpool_forward(&a.data, a.n, a.h, a.w, a.c, 3, 2, 1, &mut b.data, None);
+        let window = pool::Window {
+            k: 3,
+            stride: 2,
+            pad: 1,
+        };
+        pool::maxpool_forward(&a.data, a.dims(), window, &mut b.data, None);
         drop(t);
         // Invariant: the current activation is in `b`.
         for blk in &self.blocks {
@@ -244,16 +228,7 @@ impl InferNet {
         for dc in &self.decoder {
             if self.bilinear {
                 c.resize(b.n, b.h * 2, b.w * 2, b.c);
-                upsample::bilinear_forward(
-                    &b.data,
-                    b.n,
-                    b.h,
-                    b.w,
-                    b.c,
-                    b.h * 2,
-                    b.w * 2,
-                    &mut c.data,
-                );
+                upsample::bilinear_forward(&b.data, b.dims(), (b.h * 2, b.w * 2), &mut c.data);
                 dc.run(c, a, None, ws)?;
             } else {
                 dc.run(b, a, None, ws)?;

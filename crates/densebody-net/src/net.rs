@@ -6,7 +6,7 @@ use crate::infer::InferNet;
 use crate::input::InputKind;
 use crate::kernels::conv::Workspace;
 use crate::layers::{
-    BasicBlock, BatchNorm2d, Conv2d, MaxPool2d, NamedParam, Param, Upsample, UpsampleMode,
+    BasicBlock, BatchNorm2d, Conv2d, ConvSpec, MaxPool2d, NamedParam, Param, Upsample, UpsampleMode,
 };
 use crate::tensor::Tensor;
 use crate::NetError;
@@ -85,7 +85,18 @@ impl DenseBodyNet {
             )));
         }
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let stem = Conv2d::new(cfg.input.channels(), 64, 7, 2, 3, 1, false, &mut rng);
+        let stem = Conv2d::new(
+            ConvSpec {
+                cin: cfg.input.channels(),
+                cout: 64,
+                k: 7,
+                stride: 2,
+                pad: 3,
+                up: 1,
+            },
+            false,
+            &mut rng,
+        );
         let mut blocks = Vec::new();
         let mut cin = 64;
         for (c, s) in [(64, 1), (128, 2), (256, 2), (512, 2)] {
@@ -101,12 +112,34 @@ impl DenseBodyNet {
             };
             decoder.push(DecStage {
                 up,
-                conv: Conv2d::new(cin, c, 3, 1, 1, fused, false, &mut rng),
+                conv: Conv2d::new(
+                    ConvSpec {
+                        cin,
+                        cout: c,
+                        k: 3,
+                        stride: 1,
+                        pad: 1,
+                        up: fused,
+                    },
+                    false,
+                    &mut rng,
+                ),
                 bn: BatchNorm2d::new(c, true),
             });
             cin = c;
         }
-        let head = Conv2d::new(cin, 3, 3, 1, 1, 1, true, &mut rng);
+        let head = Conv2d::new(
+            ConvSpec {
+                cin,
+                cout: 3,
+                k: 3,
+                stride: 1,
+                pad: 1,
+                up: 1,
+            },
+            true,
+            &mut rng,
+        );
         Ok(DenseBodyNet {
             cfg,
             stem,
@@ -367,9 +400,7 @@ impl DenseBodyNet {
         let mut out = Vec::new();
         let mut shape = (h, w);
         let mut step = |c: &Conv2d, s: (usize, usize)| -> (usize, usize) {
-            match crate::kernels::conv::ConvGeom::new(
-                1, s.0, s.1, c.cin, c.cout, c.k, c.stride, c.pad, c.up,
-            ) {
+            match crate::kernels::conv::ConvGeom::new(1, s.0, s.1, c.spec()) {
                 Some(g) => {
                     out.push(g.macs());
                     (g.ho, g.wo)

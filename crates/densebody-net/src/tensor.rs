@@ -16,6 +16,16 @@ pub struct Tensor {
 }
 
 impl Tensor {
+    /// The dimensions, for the kernels.
+    pub fn dims(&self) -> crate::kernels::Nhwc {
+        crate::kernels::Nhwc {
+            n: self.n,
+            h: self.h,
+            w: self.w,
+            c: self.c,
+        }
+    }
+
     /// A zero-filled tensor.
     pub fn zeros(n: usize, h: usize, w: usize, c: usize) -> Self {
         Tensor {

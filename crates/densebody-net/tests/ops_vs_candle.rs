@@ -6,8 +6,8 @@ mod common;
 use candle_core::{Device, Tensor as CT, Var};
 use common::*;
 use densebody_net::kernels::conv::Workspace;
-use densebody_net::kernels::{bn, pool, upsample};
-use densebody_net::layers::{hwio_to_oihw, BatchNorm2d, Conv2d, MaxPool2d};
+use densebody_net::kernels::{bn, pool, upsample, Nhwc};
+use densebody_net::layers::{hwio_to_oihw, BatchNorm2d, Conv2d, ConvSpec, MaxPool2d};
 use densebody_net::Tensor;
 
 const TOL: f32 = 1e-4;
@@ -27,7 +27,15 @@ fn check_conv(
     seed: u64,
 ) {
     let what = format!("conv n{n} {h}x{w} {cin}->{cout} k{k} s{s} p{p} up{up} bias{bias}");
-    let mut conv = Conv2d::new(cin, cout, k, s, p, up, bias, &mut rng(seed));
+    let spec = ConvSpec {
+        cin,
+        cout,
+        k,
+        stride: s,
+        pad: p,
+        up,
+    };
+    let mut conv = Conv2d::new(spec, bias, &mut rng(seed));
     let x = randn(n, h, w, cin, seed + 1);
     let mut ws = Workspace::new();
     conv.forward(&x, &mut ws).unwrap();
@@ -133,7 +141,15 @@ fn upsampling_conv_matches_candle() {
 
 #[test]
 fn conv_rejects_bad_input() {
-    let mut conv = Conv2d::new(4, 4, 3, 1, 0, 1, false, &mut rng(1));
+    let spec = ConvSpec {
+        cin: 4,
+        cout: 4,
+        k: 3,
+        stride: 1,
+        pad: 0,
+        up: 1,
+    };
+    let mut conv = Conv2d::new(spec, false, &mut rng(1));
     let mut ws = Workspace::new();
     assert!(
         conv.forward(&randn(1, 5, 5, 3, 1), &mut ws).is_err(),
@@ -352,7 +368,17 @@ fn maxpool_takes_first_max_and_ignores_padding() {
     let x = Tensor::from_vec(1, 2, 2, 1, vec![-5.0, -5.0, -7.0, -9.0]).unwrap();
     let mut y = vec![0.0; 1];
     let mut idx = vec![9u32; 1];
-    pool::maxpool_forward(&x.data, 1, 2, 2, 1, 3, 2, 1, &mut y, Some(&mut idx));
+    pool::maxpool_forward(
+        &x.data,
+        x.dims(),
+        pool::Window {
+            k: 3,
+            stride: 2,
+            pad: 1,
+        },
+        &mut y,
+        Some(&mut idx),
+    );
     assert_eq!(y, vec![-5.0], "padding must not win over negative inputs");
     assert_eq!(idx, vec![0], "the first of equal maxima wins");
 }
@@ -389,7 +415,7 @@ fn bilinear_upsample_matches_candle_and_exact_jacobian() {
     for (n, h, w, c, ho, wo) in [(1, 3, 5, 2, 6, 10), (2, 4, 4, 3, 8, 8), (1, 5, 3, 2, 7, 4)] {
         let x = randn(n, h, w, c, 9);
         let mut y = vec![0.0; n * ho * wo * c];
-        upsample::bilinear_forward(&x.data, n, h, w, c, ho, wo, &mut y);
+        upsample::bilinear_forward(&x.data, x.dims(), (ho, wo), &mut y);
         let yc = to_candle(&x).upsample_bilinear2d(ho, wo, false).unwrap();
         assert_close(
             &format!("bilinear forward {h}x{w}->{ho}x{wo}"),
@@ -400,13 +426,13 @@ fn bilinear_upsample_matches_candle_and_exact_jacobian() {
         // The op is linear: column j of the Jacobian is the output for the unit input e_j.
         let gy = randn(n, ho, wo, c, 10);
         let mut gx = vec![0.0; x.len()];
-        upsample::bilinear_backward(&gy.data, n, h, w, c, ho, wo, &mut gx);
+        upsample::bilinear_backward(&gy.data, Nhwc { n, h, w, c }, (ho, wo), &mut gx);
         let mut jac = vec![0f32; x.len()];
         let mut e = vec![0f32; x.len()];
         let mut out = vec![0f32; y.len()];
         for (j, v) in jac.iter_mut().enumerate() {
             e[j] = 1.0;
-            upsample::bilinear_forward(&e, n, h, w, c, ho, wo, &mut out);
+            upsample::bilinear_forward(&e, Nhwc { n, h, w, c }, (ho, wo), &mut out);
             *v = out
                 .iter()
                 .zip(&gy.data)

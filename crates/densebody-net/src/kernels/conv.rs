@@ -30,20 +30,30 @@ pub struct ConvGeom {
     pub wo: usize,
 }
 
+/// A convolution layer's own shape, whatever its input: channels, square kernel,
+/// stride, padding and the nearest-neighbour upsampling of its input (1 = none).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConvSpec {
+    pub cin: usize,
+    pub cout: usize,
+    pub k: usize,
+    pub stride: usize,
+    pub pad: usize,
+    pub up: usize,
+}
+
 impl ConvGeom {
-    /// Geometry of a convolution; `None` when the kernel does not fit the input.
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        n: usize,
-        h: usize,
-        w: usize,
-        cin: usize,
-        cout: usize,
-        k: usize,
-        stride: usize,
-        pad: usize,
-        up: usize,
-    ) -> Option<Self> {
+    /// Geometry of a convolution `spec` over an `n x h x w` input; `None` when the
+    /// kernel does not fit the input.
+    pub fn new(n: usize, h: usize, w: usize, spec: ConvSpec) -> Option<Self> {
+        let ConvSpec {
+            cin,
+            cout,
+            k,
+            stride,
+            pad,
+            up,
+        } = spec;
         let (lh, lw) = (h * up, w * up);
         if stride == 0 || up == 0 || lh + 2 * pad < k || lw + 2 * pad < k {
             return None;

@@ -446,6 +446,7 @@ impl PanelValue for half::f16 {
 mod tests {
     use super::*;
     use crate::kernels::conv::conv_forward;
+    use crate::kernels::conv::ConvSpec;
 
     fn vals(len: usize, seed: usize) -> Vec<f32> {
         (0..len)
@@ -476,7 +477,15 @@ mod tests {
         ];
         let mut ws = Workspace::new();
         for (si, &(n, h, w, cin, cout, k, s, p)) in shapes.iter().enumerate() {
-            let g = ConvGeom::new(n, h, w, cin, cout, k, s, p, 1).unwrap();
+            let spec = ConvSpec {
+                cin,
+                cout,
+                k,
+                stride: s,
+                pad: p,
+                up: 1,
+            };
+            let g = ConvGeom::new(n, h, w, spec).unwrap();
             assert!(applies(cin, cout, 1));
             let x = vals(n * h * w * cin, si);
             // f16-exact weights: the big layer must then hold its panels in f16.
@@ -528,7 +537,15 @@ mod tests {
             eprintln!("skipped: this CPU has no AVX-512F, the direct conv does not run here");
             return;
         }
-        let g = ConvGeom::new(0, 4, 4, 16, 32, 3, 1, 1, 1).unwrap();
+        let spec = ConvSpec {
+            cin: 16,
+            cout: 32,
+            k: 3,
+            stride: 1,
+            pad: 1,
+            up: 1,
+        };
+        let g = ConvGeom::new(0, 4, 4, spec).unwrap();
         let p = PackedWeights::new(&vals(9 * 16 * 32, 0), 3, 16, 32, None).unwrap();
         let mut y = Vec::new();
         forward(

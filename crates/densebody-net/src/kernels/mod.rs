@@ -2,6 +2,15 @@
 //! pooling, upsampling and element-wise helpers. The layers in `crate::layers` are
 //! thin stateful wrappers over these.
 
+/// The dimensions of an NHWC tensor: batch, height, width, channels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Nhwc {
+    pub n: usize,
+    pub h: usize,
+    pub w: usize,
+    pub c: usize,
+}
+
 pub mod avx512_gemm;
 pub mod bn;
 pub mod conv;

@@ -1,7 +1,16 @@
 //! Max pooling (square window, PyTorch semantics: padding never wins, the first
 //! maximum in window order is taken) and its backward through saved argmax indices.
 
+use super::Nhwc;
 use rayon::prelude::*;
+
+/// A square pooling window: side, stride, padding.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Window {
+    pub k: usize,
+    pub stride: usize,
+    pub pad: usize,
+}
 
 /// Output size of a pooling window over `len` inputs; `None` when it does not fit.
 pub fn pool_out(len: usize, k: usize, stride: usize, pad: usize) -> Option<usize> {
@@ -13,19 +22,15 @@ pub fn pool_out(len: usize, k: usize, stride: usize, pad: usize) -> Option<usize
 
 /// Max pooling of NHWC `x` (n, h, w, c) into `y` (n, ho, wo, c). When `idx` is given it
 /// receives, per output, the flat index of the chosen input within its image.
-#[allow(clippy::too_many_arguments)]
 pub fn maxpool_forward(
     x: &[f32],
-    n: usize,
-    h: usize,
-    w: usize,
-    c: usize,
-    k: usize,
-    stride: usize,
-    pad: usize,
+    dims: Nhwc,
+    window: Window,
     y: &mut [f32],
     idx: Option<&mut [u32]>,
 ) {
+    let Nhwc { n, h, w, c } = dims;
+    let Window { k, stride, pad } = window;
     let ho = pool_out(h, k, stride, pad).expect("pool window larger than input");
     let wo = pool_out(w, k, stride, pad).expect("pool window larger than input");
     assert_eq!(x.len(), n * h * w * c);

@@ -1,6 +1,7 @@
 //! Upsampling of NHWC tensors: nearest (integer factor) and bilinear
 //! (`align_corners = false`, PyTorch's default), forward and backward.
 
+use super::Nhwc;
 use rayon::prelude::*;
 
 /// Nearest-neighbour upsampling by an integer factor `s`.
@@ -54,18 +55,9 @@ fn taps(o: usize, in_len: usize, out_len: usize) -> (usize, usize, f32) {
     (i0, i1, (src - i0 as f64) as f32)
 }
 
-/// Bilinear resize of (n, h, w, c) to (n, ho, wo, c).
-#[allow(clippy::too_many_arguments)]
-pub fn bilinear_forward(
-    x: &[f32],
-    n: usize,
-    h: usize,
-    w: usize,
-    c: usize,
-    ho: usize,
-    wo: usize,
-    y: &mut [f32],
-) {
+/// Bilinear resize of `dims` (n, h, w, c) to (n, ho, wo, c).
+pub fn bilinear_forward(x: &[f32], dims: Nhwc, (ho, wo): (usize, usize), y: &mut [f32]) {
+    let Nhwc { n, h, w, c } = dims;
     assert_eq!(x.len(), n * h * w * c);
     assert_eq!(y.len(), n * ho * wo * c);
     let tw: Vec<_> = (0..wo).map(|o| taps(o, w, wo)).collect();
@@ -86,17 +78,8 @@ pub fn bilinear_forward(
 }
 
 /// Backward of [`bilinear_forward`]: the adjoint linear map (gx overwritten).
-#[allow(clippy::too_many_arguments)]
-pub fn bilinear_backward(
-    gy: &[f32],
-    n: usize,
-    h: usize,
-    w: usize,
-    c: usize,
-    ho: usize,
-    wo: usize,
-    gx: &mut [f32],
-) {
+pub fn bilinear_backward(gy: &[f32], dims: Nhwc, (ho, wo): (usize, usize), gx: &mut [f32]) {
+    let Nhwc { n, h, w, c } = dims;
     assert_eq!(gx.len(), n * h * w * c);
     assert_eq!(gy.len(), n * ho * wo * c);
     let tw: Vec<_> = (0..wo).map(|o| taps(o, w, wo)).collect();

@@ -1,6 +1,6 @@
 //! The ResNet basic block: conv3x3-BN-ReLU-conv3x3-BN + shortcut, ReLU.
 
-use super::{BatchNorm2d, Conv2d, NamedParam};
+use super::{BatchNorm2d, Conv2d, ConvSpec, NamedParam};
 use crate::kernels::conv::Workspace;
 use crate::kernels::par;
 use crate::tensor::Tensor;
@@ -27,14 +27,47 @@ impl BasicBlock {
     pub fn new(cin: usize, cout: usize, stride: usize, rng: &mut impl Rng) -> Self {
         let down = (stride != 1 || cin != cout).then(|| {
             (
-                Conv2d::new(cin, cout, 1, stride, 0, 1, false, rng),
+                Conv2d::new(
+                    ConvSpec {
+                        cin,
+                        cout,
+                        k: 1,
+                        stride,
+                        pad: 0,
+                        up: 1,
+                    },
+                    false,
+                    rng,
+                ),
                 BatchNorm2d::new(cout, false),
             )
         });
         BasicBlock {
-            conv1: Conv2d::new(cin, cout, 3, stride, 1, 1, false, rng),
+            conv1: Conv2d::new(
+                ConvSpec {
+                    cin,
+                    cout,
+                    k: 3,
+                    stride,
+                    pad: 1,
+                    up: 1,
+                },
+                false,
+                rng,
+            ),
             bn1: BatchNorm2d::new(cout, true),
-            conv2: Conv2d::new(cout, cout, 3, 1, 1, 1, false, rng),
+            conv2: Conv2d::new(
+                ConvSpec {
+                    cin: cout,
+                    cout,
+                    k: 3,
+                    stride: 1,
+                    pad: 1,
+                    up: 1,
+                },
+                false,
+                rng,
+            ),
             bn2: BatchNorm2d::new(cout, false),
             down,
             out: Tensor::default(),

@@ -11,6 +11,8 @@ use crate::kernels::{bn, conv, pool, upsample};
 use crate::tensor::Tensor;
 use crate::NetError;
 use conv::{ConvGeom, Epilogue, Workspace};
+
+pub use crate::kernels::conv::ConvSpec;
 use rand::Rng;
 use rand_distr::{Distribution, Normal, Uniform};
 
@@ -53,17 +55,15 @@ impl Conv2d {
     /// A convolution with weights drawn from `rng`: Kaiming-normal (fan-out, ReLU gain)
     /// as torchvision does for BN-followed convs, or PyTorch's default uniform bound
     /// `1/sqrt(fan_in)` when it has a bias (the output head).
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        cin: usize,
-        cout: usize,
-        k: usize,
-        stride: usize,
-        pad: usize,
-        up: usize,
-        bias: bool,
-        rng: &mut impl Rng,
-    ) -> Self {
+    pub fn new(spec: ConvSpec, bias: bool, rng: &mut impl Rng) -> Self {
+        let ConvSpec {
+            cin,
+            cout,
+            k,
+            stride,
+            pad,
+            up,
+        } = spec;
         let n = k * k * cin * cout;
         let (weight, b) = if bias {
             let bound = 1.0 / ((cin * k * k) as f32).sqrt();
@@ -89,6 +89,18 @@ impl Conv2d {
         }
     }
 
+    /// The layer's shape.
+    pub fn spec(&self) -> ConvSpec {
+        ConvSpec {
+            cin: self.cin,
+            cout: self.cout,
+            k: self.k,
+            stride: self.stride,
+            pad: self.pad,
+            up: self.up,
+        }
+    }
+
     /// The geometry for input `x`.
     pub fn geom(&self, x: &Tensor) -> Result<ConvGeom, NetError> {
         if x.c != self.cin {
@@ -97,18 +109,7 @@ impl Conv2d {
                 self.cin, x.c
             )));
         }
-        ConvGeom::new(
-            x.n,
-            x.h,
-            x.w,
-            self.cin,
-            self.cout,
-            self.k,
-            self.stride,
-            self.pad,
-            self.up,
-        )
-        .ok_or_else(|| {
+        ConvGeom::new(x.n, x.h, x.w, self.spec()).ok_or_else(|| {
             NetError::Shape(format!(
                 "{}x{} input is too small for a {}x{} kernel",
                 x.h, x.w, self.k, self.k
@@ -374,15 +375,15 @@ impl MaxPool2d {
         let (ho, wo) = self.out_size(x.h, x.w)?;
         self.out.resize(x.n, ho, wo, x.c);
         self.idx.resize(self.out.len(), 0);
+        let window = pool::Window {
+            k: self.k,
+            stride: self.stride,
+            pad: self.pad,
+        };
         pool::maxpool_forward(
             &x.data,
-            x.n,
-            x.h,
-            x.w,
-            x.c,
-            self.k,
-            self.stride,
-            self.pad,
+            x.dims(),
+            window,
             &mut self.out.data,
             Some(&mut self.idx),
         );
@@ -441,7 +442,7 @@ impl Upsample {
                 &mut self.out.data,
             ),
             UpsampleMode::Bilinear => {
-                upsample::bilinear_forward(&x.data, x.n, x.h, x.w, x.c, ho, wo, &mut self.out.data)
+                upsample::bilinear_forward(&x.data, x.dims(), (ho, wo), &mut self.out.data)
             }
         }
         Ok(())
@@ -460,7 +461,7 @@ impl Upsample {
                 upsample::nearest_backward(&gy.data, x.n, x.h, x.w, x.c, self.factor, &mut gx.data)
             }
             UpsampleMode::Bilinear => {
-                upsample::bilinear_backward(&gy.data, x.n, x.h, x.w, x.c, ho, wo, &mut gx.data)
+                upsample::bilinear_backward(&gy.data, x.dims(), (ho, wo), &mut gx.data)
             }
         }
         Ok(())
