@@ -2,7 +2,7 @@
 //! shapes: `cargo run --release -p densebody-net --example conv_bench -- [--bwd] [FILTER]`
 //! prints min ms and GFLOP/s (of the 3x3 conv as PyTorch counts it) per shape.
 use densebody_net::kernels::conv::{
-    conv_backward, conv_forward, ConvGeom, ConvSpec, Epilogue, Workspace,
+    conv_backward, conv_forward, ConvGeom, ConvGrads, ConvSpec, Epilogue, Workspace,
 };
 use std::time::Instant;
 
@@ -58,7 +58,12 @@ fn main() {
         for _ in 0..reps {
             let t = Instant::now();
             if bwd {
-                conv_backward(&g, &x, &wt, &y, &mut gw, None, Some(&mut gx), &mut ws);
+                let grads = ConvGrads {
+                    gw: &mut gw,
+                    gb: None,
+                    gx: Some(&mut gx),
+                };
+                conv_backward(&g, &x, &wt, &y, grads, &mut ws);
             } else {
                 conv_forward(&g, &x, &wt, &ep, &mut y, &mut ws);
             }

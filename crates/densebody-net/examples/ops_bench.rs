@@ -62,9 +62,17 @@ fn main() {
         let t = time(|| st = bn::bn_train_forward(&x, &mut y, &g, &b, 1e-5, true));
         println!("bn fwd {h}x{h}x{c} n{n}: {t:.2} ms");
         let t = time(|| {
-            bn::bn_train_backward(
-                &x, &y, &x, &g, &st.0, &st.1, true, &mut gx, &mut gg, &mut gb,
-            )
+            let saved = bn::Saved {
+                gamma: &g,
+                mean: &st.0,
+                invstd: &st.1,
+            };
+            let grads = bn::BnGrads {
+                gx: &mut gx,
+                ggamma: &mut gg,
+                gbeta: &mut gb,
+            };
+            bn::bn_train_backward(&x, &y, &x, saved, true, grads)
         });
         println!("bn bwd {h}x{h}x{c} n{n}: {t:.2} ms");
     }

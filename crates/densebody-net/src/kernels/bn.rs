@@ -125,21 +125,39 @@ pub fn bn_train_forward(
     (mean, invstd, var)
 }
 
+/// What the training-mode forward pass leaves for [`bn_train_backward`]: the scale
+/// and the batch's per-channel mean and 1 / std.
+#[derive(Clone, Copy)]
+pub struct Saved<'a> {
+    pub gamma: &'a [f32],
+    pub mean: &'a [f32],
+    pub invstd: &'a [f32],
+}
+
+/// Where [`bn_train_backward`] writes: `gx` (overwritten), `ggamma` and `gbeta`
+/// (added to).
+pub struct BnGrads<'a> {
+    pub gx: &'a mut [f32],
+    pub ggamma: &'a mut [f32],
+    pub gbeta: &'a mut [f32],
+}
+
 /// Training-mode backward. `x`: BN input, `y`: BN(+ReLU) output (for the ReLU mask),
-/// `gy`: gradient of `y`. Writes `gx`, adds to `ggamma` / `gbeta`.
-#[allow(clippy::too_many_arguments)]
+/// `gy`: gradient of `y`.
 pub fn bn_train_backward(
     x: &[f32],
     y: &[f32],
     gy: &[f32],
-    gamma: &[f32],
-    mean: &[f32],
-    invstd: &[f32],
+    saved: Saved,
     relu: bool,
-    gx: &mut [f32],
-    ggamma: &mut [f32],
-    gbeta: &mut [f32],
+    grads: BnGrads,
 ) {
+    let Saved {
+        gamma,
+        mean,
+        invstd,
+    } = saved;
+    let BnGrads { gx, ggamma, gbeta } = grads;
     let c = gamma.len();
     let m = (x.len() / c.max(1)).max(1) as f64;
     let rc = rows_per_chunk(c) * c;

@@ -525,19 +525,24 @@ pub fn conv_forward(
     });
 }
 
-/// Gradients of a convolution: `gw += dL/dw`, `gb += dL/db` when given, and
-/// `gx = dL/dx` (overwritten) when given. `gy` is dL/dy (NHWC).
-#[allow(clippy::too_many_arguments)]
+/// Where [`conv_backward`] writes: `gw += dL/dw`, `gb += dL/db` when given, and
+/// `gx = dL/dx` (overwritten) when given.
+pub struct ConvGrads<'a> {
+    pub gw: &'a mut [f32],
+    pub gb: Option<&'a mut [f32]>,
+    pub gx: Option<&'a mut [f32]>,
+}
+
+/// Gradients of a convolution into `grads` ([`ConvGrads`]). `gy` is dL/dy (NHWC).
 pub fn conv_backward(
     g: &ConvGeom,
     x: &[f32],
     w: &[f32],
     gy: &[f32],
-    gw: &mut [f32],
-    gb: Option<&mut [f32]>,
-    gx: Option<&mut [f32]>,
+    grads: ConvGrads,
     ws: &mut Workspace,
 ) {
+    let ConvGrads { gw, gb, gx } = grads;
     let _t = (!super::upconv::applies(g))
         .then(|| {
             crate::profile::scope(|| {

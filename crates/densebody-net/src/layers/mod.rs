@@ -148,16 +148,12 @@ impl Conv2d {
             t.data.as_mut_slice()
         });
         let gb = self.bias.as_mut().map(|b| b.grad.as_mut_slice());
-        conv::conv_backward(
-            &g,
-            &x.data,
-            &self.weight.data,
-            &gy.data,
-            &mut self.weight.grad,
+        let grads = conv::ConvGrads {
+            gw: &mut self.weight.grad,
             gb,
             gx,
-            ws,
-        );
+        };
+        conv::conv_backward(&g, &x.data, &self.weight.data, &gy.data, grads, ws);
         Ok(())
     }
 
@@ -296,18 +292,17 @@ impl BatchNorm2d {
         }
         let _t = crate::profile::scope(|| (format!("bn bwd {}", shape_label(x)), 0.0));
         gx.resize(x.n, x.h, x.w, x.c);
-        bn::bn_train_backward(
-            &x.data,
-            &self.out.data,
-            &gy.data,
-            &self.gamma.data,
-            &self.mean,
-            &self.invstd,
-            self.relu,
-            &mut gx.data,
-            &mut self.gamma.grad,
-            &mut self.beta.grad,
-        );
+        let saved = bn::Saved {
+            gamma: &self.gamma.data,
+            mean: &self.mean,
+            invstd: &self.invstd,
+        };
+        let grads = bn::BnGrads {
+            gx: &mut gx.data,
+            ggamma: &mut self.gamma.grad,
+            gbeta: &mut self.beta.grad,
+        };
+        bn::bn_train_backward(&x.data, &self.out.data, &gy.data, saved, self.relu, grads);
         Ok(())
     }
 
