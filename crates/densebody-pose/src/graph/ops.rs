@@ -193,9 +193,7 @@ impl Conv {
     /// `out = clamp(bias + a * weights)` (`a`: m x k).
     fn product(&self, m: usize, k: usize, a: &[f32], out: &mut [f32], threads: usize) {
         matmul_bias(
-            m,
-            self.geom.cout,
-            k,
+            (m, self.geom.cout, k),
             a,
             &self.weights,
             &self.bias,
@@ -402,11 +400,8 @@ fn im2col_row(g: &ConvGeom, x: &[f32], oy: usize, row: &mut [f32]) {
 }
 
 /// `out (m x n) = a (m x k) * b (k x n) + bias` (row-major, bias per column).
-#[allow(clippy::too_many_arguments)]
 fn matmul_bias(
-    m: usize,
-    n: usize,
-    k: usize,
+    (m, n, k): (usize, usize, usize),
     a: &[f32],
     b: &[f32],
     bias: &[f32],
