@@ -6,7 +6,7 @@
 //! dense and small (a fraction of the full width) instead of one wide GEMM.
 
 use crate::linalg;
-use crate::posing::{jacobian, num_params, Frame, Scratch, VertexSet};
+use crate::posing::{jacobian, num_params, At, Scratch, VertexSet};
 use crate::prepared::FitModel;
 use crate::solve::Corr;
 
@@ -107,15 +107,12 @@ impl Layout {
         })
     }
 
-    /// J^T W J (`h`, n x n row-major, both triangles) and J^T W r (`g`) at frame `fr`,
+    /// J^T W J (`h`, n x n row-major, both triangles) and J^T W r (`g`) at `at`,
     /// with per-correspondence sqrt-weights `sw`.
-    #[allow(clippy::too_many_arguments)]
     pub fn assemble(
         &self,
         ws: &mut [Workspace; 2],
-        fm: &FitModel,
-        set: &VertexSet,
-        fr: &Frame,
+        at: At,
         corr: &[Corr],
         sw: &[f32],
         h: &mut [f64],
@@ -127,8 +124,8 @@ impl Layout {
         // Two workers of about equal cost; with tiny work (few groups) the second
         // costs little, and rayon runs both in turn when it has one thread.
         rayon::join(
-            || work(lo, n, &mut w0[0], fm, set, fr, corr, sw),
-            || work(hi, n, &mut w1[0], fm, set, fr, corr, sw),
+            || work(lo, n, &mut w0[0], at, corr, sw),
+            || work(hi, n, &mut w1[0], at, corr, sw),
         );
         let (a, b) = (&w0[0], &w1[0]);
         for i in 0..n {
@@ -143,17 +140,7 @@ impl Layout {
 }
 
 /// One worker: the upper triangle of J^T W J and J^T W r over `groups`, into `ws.h`, `ws.g`.
-#[allow(clippy::too_many_arguments)]
-fn work(
-    groups: &[Group],
-    n: usize,
-    ws: &mut Workspace,
-    fm: &FitModel,
-    set: &VertexSet,
-    fr: &Frame,
-    corr: &[Corr],
-    sw: &[f32],
-) {
+fn work(groups: &[Group], n: usize, ws: &mut Workspace, at: At, corr: &[Corr], sw: &[f32]) {
     ws.h.fill(0.0);
     ws.g.fill(0.0);
     for grp in groups {
@@ -171,7 +158,7 @@ fn work(
             let off = ws.a.len();
             ws.a.resize(off + 3 * nc, 0.0);
             let blk = &mut ws.a[off..];
-            let y = jacobian(fm, set, fr, c.slot as usize, w, blk, &grp.map, &mut ws.sc);
+            let y = jacobian(at, c.slot as usize, w, blk, &grp.map, &mut ws.sc);
             if c.is_plane() {
                 // Point-to-plane: one row, n^T J.
                 let n3 = c.normal.map(|x| x as f64);

@@ -271,24 +271,31 @@ pub(crate) fn pose_input(fm: &FitModel, set: &VertexSet, fr: &Frame, i: usize) -
     fr.q * pose_model(fm, set, fr, i) + fr.t
 }
 
+/// Where a Jacobian is taken: the prepared model, the vertex set and the current
+/// frame, which travel together through the normal equations.
+#[derive(Clone, Copy)]
+pub(crate) struct At<'a> {
+    pub fm: &'a FitModel<'a>,
+    pub set: &'a VertexSet,
+    pub fr: &'a Frame,
+}
+
 /// Input-frame position of slot `i` and its 3 Jacobian rows, scaled by `sw`, written
 /// into `rows` (3 x nc, row-major, zeroed by the caller); parameter column `c` goes to
 /// local column `map[c]` (every column this vertex touches must be mapped).
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn jacobian(
-    fm: &FitModel,
-    set: &VertexSet,
-    fr: &Frame,
+    at: At,
     i: usize,
     sw: f32,
     rows: &mut [f64],
     map: &[u16],
     sc: &mut Scratch,
 ) -> Vector3<f32> {
+    let At { fm, set, fr } = at;
     if i >= set.verts.len() {
         return set
             .virt
-            .jacobian(fm, fr, i - set.verts.len(), sw, rows, map, sc);
+            .jacobian(at, i - set.verts.len(), sw, rows, map, sc);
     }
     let n = rows.len() / 3;
     let x = shaped(set, fr, i);
@@ -418,7 +425,12 @@ mod tests {
         for i in 0..set.verts.len() {
             let mut rows = vec![0.0f64; 3 * n];
             let map: Vec<u16> = (0..n as u16).collect();
-            jacobian(&fm, &set, &fr, i, 1.0, &mut rows, &map, &mut sc);
+            let at = At {
+                fm: &fm,
+                set: &set,
+                fr: &fr,
+            };
+            jacobian(at, i, 1.0, &mut rows, &map, &mut sc);
             for col in 0..n {
                 let h = 1e-4;
                 let p = pose_input(&fm, &set, &Frame::new(&fm, &apply(&st, col, h, nj)), i);

@@ -4,7 +4,7 @@
 use crate::linalg;
 use crate::normal_equations::Layout;
 use crate::pose_prior::PosePrior;
-use crate::posing::{num_params, pose_input, Frame, State, VertexSet};
+use crate::posing::{num_params, pose_input, At, Frame, State, VertexSet};
 use crate::prepared::FitModel;
 use crate::Robust;
 use nalgebra::{DVector, Matrix3, Rotation3, Vector3};
@@ -329,7 +329,8 @@ pub(crate) fn solve(
         for ((w, cr), &nrm) in sw.iter_mut().zip(corr).zip(&norms) {
             *w = (cr.weight as f64 * rho(robust, (nrm as f64).powi(2), c2).1 * scale).sqrt() as f32;
         }
-        layout.assemble(&mut ws, fm, set, &fr, corr, &sw, &mut h, &mut g);
+        let at = At { fm, set, fr: &fr };
+        layout.assemble(&mut ws, at, corr, &sw, &mut h, &mut g);
         let mut evals = 0;
         let cost0 = data_cost(&norms, corr, robust, o.s_ref, c2, wsum)
             + prior(fm, st, o, Some((&mut h, &mut g)));

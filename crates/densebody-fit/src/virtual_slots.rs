@@ -7,7 +7,7 @@
 //! influence (shape and pose blends likewise), so the combination is exact, not the
 //! skinning of an averaged vertex.
 
-use crate::posing::{Frame, Scratch};
+use crate::posing::{At, Frame, Scratch};
 use crate::prepared::FitModel;
 use nalgebra::Vector3;
 
@@ -154,17 +154,16 @@ impl VirtualSlots {
 
     /// Input-frame position of slot `s` and its Jacobian rows (as `posing::jacobian`,
     /// with a rest point and shape block per influence).
-    #[allow(clippy::too_many_arguments)]
     pub fn jacobian(
         &self,
-        fm: &FitModel,
-        fr: &Frame,
+        at: At,
         s: usize,
         sw: f32,
         rows: &mut [f64],
         map: &[u16],
         sc: &mut Scratch,
     ) -> Vector3<f32> {
+        let At { fm, fr, .. } = at;
         let n = rows.len() / 3;
         let parts = self.start[s] as usize..self.start[s + 1] as usize;
         let mut v = Vector3::zeros();
@@ -316,7 +315,12 @@ mod tests {
         let mut err = 0.0f64;
         for i in 2..2 + 33 {
             let mut rows = vec![0.0f64; 3 * n];
-            jacobian(&fm, &set, &fr, i, 1.0, &mut rows, &map, &mut sc);
+            let at = At {
+                fm: &fm,
+                set: &set,
+                fr: &fr,
+            };
+            jacobian(at, i, 1.0, &mut rows, &map, &mut sc);
             for col in 0..n {
                 let h = 1e-4;
                 let shift = |sgn: f64| {
