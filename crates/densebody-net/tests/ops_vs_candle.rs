@@ -12,6 +12,7 @@ use densebody_net::Tensor;
 
 const TOL: f32 = 1e-4;
 
+// One call per tested shape, on one line each: positional reads best in the table.
 #[allow(clippy::too_many_arguments)]
 fn check_conv(
     n: usize,

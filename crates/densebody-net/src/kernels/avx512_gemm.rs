@@ -24,6 +24,8 @@ pub fn available() -> bool {
 /// AVX-512F must be available; A is m x k with strides (a_rs, a_cs), B is k x n with
 /// row stride ldb and unit column stride, C is m x n with row stride ldc, all valid.
 #[cfg(target_arch = "x86_64")]
+// Raw-pointer micro-kernels with BLAS's operand list; kept flat so they stay
+// inlined into the register-blocked loops.
 #[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx512f")]
 pub unsafe fn gemm(
@@ -78,6 +80,8 @@ pub unsafe fn gemm(
 
 /// Fewer than MR rows: one row at a time.
 #[cfg(target_arch = "x86_64")]
+// Raw-pointer micro-kernels with BLAS's operand list; kept flat so they stay
+// inlined into the register-blocked loops.
 #[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx512f")]
 unsafe fn rows<const NV: usize>(
@@ -113,6 +117,8 @@ unsafe fn rows<const NV: usize>(
 }
 
 #[cfg(target_arch = "x86_64")]
+// Raw-pointer micro-kernels with BLAS's operand list; kept flat so they stay
+// inlined into the register-blocked loops.
 #[allow(clippy::too_many_arguments)]
 #[inline]
 #[target_feature(enable = "avx512f")]

@@ -251,6 +251,7 @@ impl Job<'_> {
     /// # Safety
     /// AVX-512F must be available; the ranges must lie inside the call's tensors.
     #[cfg(target_arch = "x86_64")]
+    // The AVX-512 tile: its ranges are the hot loop's indices, kept flat.
     #[allow(clippy::too_many_arguments)]
     #[target_feature(enable = "avx512f")]
     unsafe fn tile(
@@ -349,6 +350,7 @@ impl Job<'_> {
     }
 
     #[cfg(not(target_arch = "x86_64"))]
+    // Mirrors the AVX-512 `tile` above.
     #[allow(clippy::too_many_arguments)]
     unsafe fn tile(
         &self,

@@ -44,6 +44,8 @@ impl<'a> Mat<'a> {
 /// # Safety
 /// All operands must be valid for the given shape and strides, and no one else may
 /// write the addressed part of C meanwhile.
+// BLAS's operand list (pointer and two strides per matrix): the dispatch passes it
+// through unchanged.
 #[allow(clippy::too_many_arguments)]
 unsafe fn raw(
     m: usize,
@@ -124,6 +126,7 @@ unsafe impl<T> Sync for SendPtr<T> {}
 /// `C[m x n] (row-major, leading dim ldc) = A[m x k] * B[k x n]`, or `+=` when
 /// `accumulate`. `parallel` splits the work over the rayon pool (for calls that are
 /// not already inside a parallel region).
+// BLAS's shape: m, n, k and each operand; called from every conv kernel.
 #[allow(clippy::too_many_arguments)]
 pub fn gemm(
     m: usize,
