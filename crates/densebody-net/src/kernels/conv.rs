@@ -30,20 +30,30 @@ pub struct ConvGeom {
     pub wo: usize,
 }
 
+/// A convolution layer's own shape, whatever its input: channels, square kernel,
+/// stride, padding and the nearest-neighbour upsampling of its input (1 = none).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConvSpec {
+    pub cin: usize,
+    pub cout: usize,
+    pub k: usize,
+    pub stride: usize,
+    pub pad: usize,
+    pub up: usize,
+}
+
 impl ConvGeom {
-    /// Geometry of a convolution; `None` when the kernel does not fit the input.
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        n: usize,
-        h: usize,
-        w: usize,
-        cin: usize,
-        cout: usize,
-        k: usize,
-        stride: usize,
-        pad: usize,
-        up: usize,
-    ) -> Option<Self> {
+    /// Geometry of a convolution `spec` over an `n x h x w` input; `None` when the
+    /// kernel does not fit the input.
+    pub fn new(n: usize, h: usize, w: usize, spec: ConvSpec) -> Option<Self> {
+        let ConvSpec {
+            cin,
+            cout,
+            k,
+            stride,
+            pad,
+            up,
+        } = spec;
         let (lh, lw) = (h * up, w * up);
         if stride == 0 || up == 0 || lh + 2 * pad < k || lw + 2 * pad < k {
             return None;
@@ -515,19 +525,24 @@ pub fn conv_forward(
     });
 }
 
-/// Gradients of a convolution: `gw += dL/dw`, `gb += dL/db` when given, and
-/// `gx = dL/dx` (overwritten) when given. `gy` is dL/dy (NHWC).
-#[allow(clippy::too_many_arguments)]
+/// Where [`conv_backward`] writes: `gw += dL/dw`, `gb += dL/db` when given, and
+/// `gx = dL/dx` (overwritten) when given.
+pub struct ConvGrads<'a> {
+    pub gw: &'a mut [f32],
+    pub gb: Option<&'a mut [f32]>,
+    pub gx: Option<&'a mut [f32]>,
+}
+
+/// Gradients of a convolution into `grads` ([`ConvGrads`]). `gy` is dL/dy (NHWC).
 pub fn conv_backward(
     g: &ConvGeom,
     x: &[f32],
     w: &[f32],
     gy: &[f32],
-    gw: &mut [f32],
-    gb: Option<&mut [f32]>,
-    gx: Option<&mut [f32]>,
+    grads: ConvGrads,
     ws: &mut Workspace,
 ) {
+    let ConvGrads { gw, gb, gx } = grads;
     let _t = (!super::upconv::applies(g))
         .then(|| {
             crate::profile::scope(|| {

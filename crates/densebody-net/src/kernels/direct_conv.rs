@@ -251,6 +251,7 @@ impl Job<'_> {
     /// # Safety
     /// AVX-512F must be available; the ranges must lie inside the call's tensors.
     #[cfg(target_arch = "x86_64")]
+    // The AVX-512 tile: its ranges are the hot loop's indices, kept flat.
     #[allow(clippy::too_many_arguments)]
     #[target_feature(enable = "avx512f")]
     unsafe fn tile(
@@ -349,6 +350,7 @@ impl Job<'_> {
     }
 
     #[cfg(not(target_arch = "x86_64"))]
+    // Mirrors the AVX-512 `tile` above.
     #[allow(clippy::too_many_arguments)]
     unsafe fn tile(
         &self,
@@ -446,6 +448,7 @@ impl PanelValue for half::f16 {
 mod tests {
     use super::*;
     use crate::kernels::conv::conv_forward;
+    use crate::kernels::conv::ConvSpec;
 
     fn vals(len: usize, seed: usize) -> Vec<f32> {
         (0..len)
@@ -476,7 +479,15 @@ mod tests {
         ];
         let mut ws = Workspace::new();
         for (si, &(n, h, w, cin, cout, k, s, p)) in shapes.iter().enumerate() {
-            let g = ConvGeom::new(n, h, w, cin, cout, k, s, p, 1).unwrap();
+            let spec = ConvSpec {
+                cin,
+                cout,
+                k,
+                stride: s,
+                pad: p,
+                up: 1,
+            };
+            let g = ConvGeom::new(n, h, w, spec).unwrap();
             assert!(applies(cin, cout, 1));
             let x = vals(n * h * w * cin, si);
             // f16-exact weights: the big layer must then hold its panels in f16.
@@ -528,7 +539,15 @@ mod tests {
             eprintln!("skipped: this CPU has no AVX-512F, the direct conv does not run here");
             return;
         }
-        let g = ConvGeom::new(0, 4, 4, 16, 32, 3, 1, 1, 1).unwrap();
+        let spec = ConvSpec {
+            cin: 16,
+            cout: 32,
+            k: 3,
+            stride: 1,
+            pad: 1,
+            up: 1,
+        };
+        let g = ConvGeom::new(0, 4, 4, spec).unwrap();
         let p = PackedWeights::new(&vals(9 * 16 * 32, 0), 3, 16, 32, None).unwrap();
         let mut y = Vec::new();
         forward(
