@@ -12,6 +12,7 @@
 use std::collections::BTreeMap;
 use std::path::{Component, Path, PathBuf};
 
+use densebody_body::landmarks::LANDMARK_NAMES;
 use densebody_body::SMPL24_NAMES;
 use densebody_photo::Photo;
 use densebody_pipeline::{
@@ -29,26 +30,23 @@ pub const REAL_MANIFEST: &str = "real3d.json";
 /// The manifest's `format`.
 pub const REAL_FORMAT: &str = "densebody-real3d-v1";
 
-/// The 12 limb joints the benchmark scores, by SMPL-style name. The mocap's
-/// joints are markers-derived and sit elsewhere than the body model's (the hips
-/// most), which is why the table also carries a floor.
-pub const LIMB_JOINTS: [&str; 12] = [
-    "left_shoulder",
-    "right_shoulder",
-    "left_elbow",
-    "right_elbow",
-    "left_wrist",
-    "right_wrist",
-    "left_hip",
-    "right_hip",
-    "left_knee",
-    "right_knee",
-    "left_ankle",
-    "right_ankle",
-];
-
 /// The 33 BlazePose landmarks of the limb joints, in [`LIMB_JOINTS`] order.
 const LIMB_LANDMARKS: [usize; 12] = [11, 12, 13, 14, 15, 16, 23, 24, 25, 26, 27, 28];
+
+/// The 12 limb joints the benchmark scores, by name (the SMPL-style joints and
+/// the landmarks share these names): shoulders, elbows, wrists, hips, knees,
+/// ankles, left before right. The mocap's joints are marker-derived and sit
+/// elsewhere than the body model's (the hips most), which is why the table also
+/// carries a floor.
+pub const LIMB_JOINTS: [&str; 12] = {
+    let mut names = [""; 12];
+    let mut k = 0;
+    while k < 12 {
+        names[k] = LANDMARK_NAMES[LIMB_LANDMARKS[k]];
+        k += 1;
+    }
+    names
+};
 
 /// Indices of the hips in [`LIMB_JOINTS`] (their midpoint is the root).
 const HIPS: [usize; 2] = [6, 7];

@@ -168,3 +168,13 @@ fn bad_manifests_are_refused_naming_the_file_and_the_problem() {
     let e = RealSet::load(&dir).unwrap_err().to_string();
     assert!(e.contains("cannot read"), "{e}");
 }
+
+#[test]
+fn the_limb_joints_are_named_alike_in_the_landmarks_and_the_smpl_joints() {
+    assert_eq!(LIMB_JOINTS[0], "left_shoulder");
+    assert_eq!(LIMB_JOINTS[11], "right_ankle");
+    for name in LIMB_JOINTS {
+        assert!(SMPL24_NAMES.contains(&name), "{name} is no SMPL-24 joint");
+    }
+    assert!(limb_joints_of(&vec![[0.0; 3]; 24]).is_some());
+}
