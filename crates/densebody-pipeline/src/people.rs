@@ -83,9 +83,10 @@ fn off_photo(l: &Landmark, width: u32, height: u32) -> bool {
 /// hidden by something else (a desk, another person) lies off it, and nothing in
 /// the photo shows it, as for a point past the frame.
 pub fn in_view(person: &Person, width: u32, height: u32) -> [bool; NUM_LANDMARKS] {
+    let reach = MASK_REACH * person.landmark_box(0.0).map_or(0.0, |b| b[2].max(b[3]));
     std::array::from_fn(|i| {
         person.landmarks.get(i).is_some_and(|l| {
-            !off_photo(l, width, height) && (l.visibility >= SEEN || on_mask(person, l))
+            !off_photo(l, width, height) && (l.visibility >= SEEN || on_mask(person, l, reach))
         })
     })
 }
@@ -97,10 +98,9 @@ pub fn in_view(person: &Person, width: u32, height: u32) -> [bool; NUM_LANDMARKS
 /// off the mask (the real-photo benchmark, docs/evaluation.md).
 pub const MASK_REACH: f32 = 0.08;
 
-/// Whether the person's mask covers the landmark or a point within
-/// [`MASK_REACH`] of it.
-fn on_mask(person: &Person, l: &Landmark) -> bool {
-    let reach = MASK_REACH * person.landmark_box(0.0).map_or(0.0, |b| b[2].max(b[3]));
+/// Whether the person's mask covers the landmark or a point within `reach`
+/// pixels of it.
+fn on_mask(person: &Person, l: &Landmark, reach: f32) -> bool {
     const STEPS: i32 = 2;
     (-STEPS..=STEPS).any(|j| {
         (-STEPS..=STEPS).any(|i| {
@@ -308,12 +308,17 @@ pub fn fit_keypoints(
 ) -> densebody_fit::Keypoints {
     let mut kp = keypoints_in_crop(landmarks, seen, world, crop);
     for (i, l) in landmarks.iter().enumerate().take(NUM_LANDMARKS) {
-        if !seen[i] && !in_view[i] && l.x.is_finite() && l.y.is_finite() {
-            kp.confidence[i] = OUT_OF_VIEW_CONFIDENCE;
+        if !(l.x.is_finite() && l.y.is_finite()) {
+            continue;
         }
-        if in_view[i] && l.x.is_finite() && l.y.is_finite() {
-            kp.confidence[i] = l.presence.clamp(0.0, 1.0);
-        }
+        // A landmark seen is in view; one out of view is not seen.
+        kp.confidence[i] = if in_view[i] {
+            l.presence.clamp(0.0, 1.0)
+        } else if !seen[i] {
+            OUT_OF_VIEW_CONFIDENCE
+        } else {
+            kp.confidence[i]
+        };
     }
     kp
 }
