@@ -12,7 +12,7 @@
 use std::collections::BTreeMap;
 use std::path::{Component, Path, PathBuf};
 
-use densebody_body::landmarks::LANDMARK_NAMES;
+use densebody_body::landmarks::{LANDMARK_MIRROR, LANDMARK_NAMES};
 use densebody_body::SMPL24_NAMES;
 use densebody_photo::Photo;
 use densebody_pipeline::{
@@ -22,7 +22,7 @@ use densebody_pipeline::{
 use nalgebra::{Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::metrics::procrustes_align;
+use crate::metrics::{mean_distance, procrustes_align};
 use crate::TrainError;
 
 /// The manifest's file name inside the benchmark folder.
@@ -308,21 +308,16 @@ fn mid(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 /// Root-relative MPJPE and PA-MPJPE of `pred` against `truth` (both any frame
 /// with the same axes; millimetres out, metres in).
 pub fn joint_errors(pred: &[[f64; 3]; 12], truth: &[[f64; 3]; 12]) -> JointErrors {
-    let (p, t) = (root_relative(pred), root_relative(truth));
-    let dist = |a: &[f32; 3], b: &[f64; 3]| {
-        ((f64::from(a[0]) - b[0]).powi(2)
-            + (f64::from(a[1]) - b[1]).powi(2)
-            + (f64::from(a[2]) - b[2]).powi(2))
-        .sqrt()
+    let as_f32 = |a: &[[f64; 3]; 12]| -> Vec<[f32; 3]> {
+        root_relative(a)
+            .iter()
+            .map(|p| p.map(|v| v as f32))
+            .collect()
     };
-    let as_f32 =
-        |a: &[[f64; 3]; 12]| -> Vec<[f32; 3]> { a.iter().map(|p| p.map(|v| v as f32)).collect() };
-    let pf = as_f32(&p);
-    let aligned = procrustes_align(&pf, &as_f32(&t));
-    let mean = |a: &[[f32; 3]]| 1e3 * a.iter().zip(&t).map(|(a, b)| dist(a, b)).sum::<f64>() / 12.0;
+    let (p, t) = (as_f32(pred), as_f32(truth));
     JointErrors {
-        mpjpe_mm: mean(&pf),
-        pa_mpjpe_mm: mean(&aligned),
+        mpjpe_mm: 1e3 * mean_distance(&p, &t),
+        pa_mpjpe_mm: 1e3 * mean_distance(&procrustes_align(&p, &t), &t),
     }
 }
 
@@ -379,16 +374,14 @@ fn limb_joints_of(smpl24: &[[f32; 3]]) -> Option<[[f64; 3]; 12]> {
 
 /// `joints` of the mirrored photo mirrored back: x negated, left and right swapped.
 pub fn unmirror(joints: &[[f64; 3]; 12]) -> [[f64; 3]; 12] {
-    let mut out = [[0.0; 3]; 12];
-    for (k, name) in LIMB_JOINTS.iter().enumerate() {
-        let other = match name.strip_prefix("left_") {
-            Some(rest) => format!("right_{rest}"),
-            None => format!("left_{}", name.trim_start_matches("right_")),
-        };
-        let j = LIMB_JOINTS.iter().position(|n| *n == other).unwrap_or(k);
-        out[k] = [-joints[j][0], joints[j][1], joints[j][2]];
-    }
-    out
+    std::array::from_fn(|k| {
+        let partner = LANDMARK_MIRROR[LIMB_LANDMARKS[k]];
+        let j = LIMB_LANDMARKS
+            .iter()
+            .position(|&l| l == partner)
+            .unwrap_or(k);
+        [-joints[j][0], joints[j][1], joints[j][2]]
+    })
 }
 
 /// Runs the benchmark (`progress(done, total)` after each photo).
