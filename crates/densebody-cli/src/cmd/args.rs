@@ -147,3 +147,19 @@ impl ExportArgs {
         }
     }
 }
+
+/// The counting progress bar of `synth`, `landmarks` and `eval`: `len` items
+/// (0: set later), `prefix` before the bar, `unit` after the count; hidden when
+/// stderr is not a terminal.
+pub fn counter_bar(len: u64, prefix: &str, unit: &str) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    if !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let pb = indicatif::ProgressBar::new(len);
+    let template = format!("{prefix}{{bar:40}} {{pos}}/{{len}} {unit}, {{per_sec}}, eta {{eta}}");
+    if let Ok(style) = indicatif::ProgressStyle::with_template(&template) {
+        pb.set_style(style);
+    }
+    pb
+}

@@ -1,6 +1,5 @@
 //! `densebody eval`: accuracy of network weights on a test split (docs/evaluation.md).
 
-use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use densebody_pipeline::PoseModelChoice;
@@ -9,7 +8,6 @@ use densebody_train::{
     evaluate, evaluate_real, EvalOptions, EvalReport, EvidenceOracle, Occlusion, RealOptions,
     RealReport,
 };
-use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::exit::bad_input;
 
@@ -126,7 +124,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         ..EvalOptions::new(weights, data)
     };
-    let pb = progress_bar("samples");
+    let pb = crate::cmd::args::counter_bar(0, "", "samples");
     let mut cb = |done: u64, total: u64| {
         pb.set_length(total);
         pb.set_position(done);
@@ -230,20 +228,6 @@ fn print_table(report: &EvalReport) {
     }
 }
 
-fn progress_bar(unit: &str) -> ProgressBar {
-    let pb = if std::io::stderr().is_terminal() {
-        ProgressBar::new(0)
-    } else {
-        ProgressBar::hidden()
-    };
-    if let Ok(style) = ProgressStyle::with_template(&format!(
-        "{{bar:40}} {{pos}}/{{len}} {unit}, {{per_sec}}, eta {{eta}}"
-    )) {
-        pb.set_style(style);
-    }
-    pb
-}
-
 fn run_real(args: &Args, dir: &std::path::Path) -> anyhow::Result<()> {
     let opts = RealOptions {
         dir: dir.to_path_buf(),
@@ -256,7 +240,7 @@ fn run_real(args: &Args, dir: &std::path::Path) -> anyhow::Result<()> {
         mirror: args.mirror,
         limit: args.limit.map(|n| usize::try_from(n).unwrap_or(usize::MAX)),
     };
-    let pb = progress_bar("photos");
+    let pb = crate::cmd::args::counter_bar(0, "", "photos");
     let mut cb = |done: u64, total: u64| {
         pb.set_length(total);
         pb.set_position(done);

@@ -1,7 +1,6 @@
 //! `densebody landmarks`: the BlazePose landmark regressor and the detector's noise
 //! model, learned and measured on synthetic renders (docs/landmarks.md).
 
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -13,7 +12,6 @@ use densebody_synth::{clips, PoseSources, Split, Synthesizer};
 use densebody_train::landmark_data::{
     self, analysis, CollectOptions, LandmarkDataError, LandmarkRecord, PoseModel,
 };
-use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
 use crate::exit::{bad_input, code_of_kind, usage, CliError};
@@ -103,18 +101,6 @@ fn lm_error(e: LandmarkDataError) -> anyhow::Error {
     .into()
 }
 
-fn progress(n: u64, what: &str) -> ProgressBar {
-    if !std::io::stderr().is_terminal() {
-        return ProgressBar::hidden();
-    }
-    let pb = ProgressBar::new(n);
-    let t = format!("{what} {{bar:40}} {{pos}}/{{len}} renders, {{per_sec}}, eta {{eta}}");
-    if let Ok(style) = ProgressStyle::with_template(&t) {
-        pb.set_style(style);
-    }
-    pb
-}
-
 fn synthesizer(a: &LearnArgs) -> anyhow::Result<Synthesizer> {
     let model: BodyModel = match &a.body {
         Some(p) if !p.is_file() => {
@@ -150,7 +136,7 @@ fn collect(
     what: &str,
 ) -> anyhow::Result<Set> {
     let t = Instant::now();
-    let pb = progress(opts.count, what);
+    let pb = crate::cmd::args::counter_bar(opts.count, &format!("{what} "), "renders");
     // The first report is the count found in the cache.
     let reused = AtomicU64::new(u64::MAX);
     let records = landmark_data::collect(synth, pose, &opts, cache, &|done, _| {

@@ -1,6 +1,5 @@
 //! `densebody synth`: synthetic training/test samples (docs/dataset.md).
 
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -13,7 +12,6 @@ use densebody_synth::{
 };
 use densebody_train::evidence_file::{EvidenceWriter, EVIDENCE_DIR};
 use densebody_train::input::EvidenceDrawer;
-use indicatif::{ProgressBar, ProgressStyle};
 
 const EXAMPLE: &str = "Examples:
   densebody synth -o data/train --count 100000 --seed 1
@@ -138,19 +136,6 @@ fn pose_sources(args: &Args, model: &BodyModel, split: Split) -> anyhow::Result<
     Ok(poses)
 }
 
-fn progress(n: u64) -> ProgressBar {
-    if !std::io::stderr().is_terminal() {
-        return ProgressBar::hidden();
-    }
-    let pb = ProgressBar::new(n);
-    if let Ok(style) =
-        ProgressStyle::with_template("{bar:40} {pos}/{len} samples, {per_sec}, eta {eta}")
-    {
-        pb.set_style(style);
-    }
-    pb
-}
-
 pub fn run(args: Args) -> anyhow::Result<()> {
     let split: Split = args.split.parse().map_err(|e| usage(format!("{e}")))?;
     if args.count == 0 {
@@ -261,7 +246,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None
     };
     let mut writer = ShardWriter::create(&dir, args.shard_size, index)?;
-    let pb = progress(args.count);
+    let pb = crate::cmd::args::counter_bar(args.count, "", "samples");
     let start = std::time::Instant::now();
     let mut shown = Vec::new();
     for s in SampleStream::new(synth.clone(), args.seed, split, 0, Some(args.count), jobs) {
