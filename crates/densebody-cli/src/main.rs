@@ -37,6 +37,8 @@ enum Command {
     Fit(cmd::fit::Args),
     /// Learn the pose-landmark regressor and measure the detector's noise model.
     Landmarks(cmd::landmarks::Args),
+    /// Pose-corpus tools (COCO's 2D poses lifted to 3D).
+    Poses(cmd::poses::Args),
     /// Animate an avatar with a BVH motion.
     Animate(cmd::animate::Args),
     /// Inspect and export body models.
@@ -68,6 +70,7 @@ fn main() {
         Command::Eval(a) => cmd::eval::run(a),
         Command::Fit(a) => cmd::fit::run(a),
         Command::Landmarks(a) => cmd::landmarks::run(a),
+        Command::Poses(a) => cmd::poses::run(a),
         Command::Animate(a) => cmd::animate::run(a),
         Command::Model(a) => cmd::model::run(a),
         Command::Uvmap(a) => cmd::uvmap::run(a),

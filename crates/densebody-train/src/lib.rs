@@ -18,6 +18,7 @@ pub mod evidence;
 pub mod evidence_file;
 pub mod input;
 pub mod landmark_data;
+pub mod lift;
 pub mod metrics;
 mod train;
 

@@ -10,6 +10,7 @@ pub mod eval;
 pub mod fit;
 pub mod landmarks;
 pub mod model;
+pub mod poses;
 pub mod reconstruct;
 pub mod synth;
 pub mod train;

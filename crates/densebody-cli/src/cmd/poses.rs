@@ -1,0 +1,157 @@
+//! `densebody poses`: pose-corpus tools; `lift-coco` lifts COCO's real 2D poses to
+//! 3D poses of the fitting rig (docs/poses.md).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use densebody_fit::{FitModel, LandmarkRegressor, PosePrior};
+use densebody_pipeline::{guided_options, POSE_PRIOR_FILE, REGRESSOR_FILE};
+use densebody_train::lift::{lift_labels, LiftOptions, Lifter};
+
+use crate::exit::{self, bad_input, usage};
+
+const EXAMPLE: &str = "Examples:
+  tools/poses/fetch_coco.sh                        # fetches the labels, then runs:
+  densebody poses lift-coco data/poses/coco_labels -o data/poses/coco
+  densebody poses lift-coco data/poses/coco_labels -o /tmp/coco_try --limit 200";
+
+/// Arguments of `densebody poses`.
+#[derive(clap::Args)]
+#[command(after_help = EXAMPLE)]
+pub struct Args {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(clap::Subcommand)]
+enum Cmd {
+    /// Lift COCO 2017 person keypoints (YOLO-pose label files) to 3D poses with the
+    /// keypoint fit and write them as a pose corpus for `synth --pose-corpus`.
+    #[command(after_help = EXAMPLE)]
+    LiftCoco(LiftArgs),
+}
+
+#[derive(clap::Args)]
+struct LiftArgs {
+    /// Folder with `train2017/*.txt` and/or `val2017/*.txt`.
+    labels: PathBuf,
+    /// The corpus folder to write (replaced when the run completes; the work so far
+    /// is kept in OUT.parts/, so a stopped run resumes).
+    #[arg(short, long, value_name = "OUT")]
+    output: PathBuf,
+    /// At most N label files (photos) per split, in name order.
+    #[arg(long, value_name = "N")]
+    limit: Option<usize>,
+    /// Labelled joints a person needs (of 17, both shoulders and hips among them).
+    #[arg(long, value_name = "N", default_value_t = LiftOptions::default().min_labelled)]
+    min_joints: usize,
+    /// Largest mean reprojection distance of a kept fit, the body's millimetres.
+    #[arg(long, value_name = "MM", default_value_t = LiftOptions::default().max_residual_mm)]
+    max_residual_mm: f32,
+    /// Image shapes (width / height) tried per photo, the presumed one first (default
+    /// 4:3, then 3:4 where it reprojects better by more than 3 mm).
+    #[arg(long, value_delimiter = ',', value_name = "A,B,..")]
+    aspects: Option<Vec<f32>>,
+    /// Folder of the landmark regressor and pose prior (default: the shipped pose
+    /// model folder).
+    #[arg(long, value_name = "DIR")]
+    pose_model: Option<PathBuf>,
+    /// Worker threads (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    jobs: usize,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    match args.cmd {
+        Cmd::LiftCoco(a) => lift_coco(a),
+    }
+}
+
+fn pose_dir(given: Option<&Path>) -> anyhow::Result<PathBuf> {
+    match given {
+        Some(d) if d.is_dir() => Ok(d.to_path_buf()),
+        Some(d) => Err(bad_input(format!(
+            "--pose-model {}: no such folder",
+            d.display()
+        ))),
+        None => {
+            let (det, _) = densebody_pipeline::assets::find_pose_models().map_err(bad_input)?;
+            Ok(det.parent().map(Path::to_path_buf).unwrap_or_default())
+        }
+    }
+}
+
+fn lift_coco(a: LiftArgs) -> anyhow::Result<()> {
+    if !a.labels.is_dir() {
+        return Err(bad_input(format!("{}: no such folder", a.labels.display())));
+    }
+    let mut opts = LiftOptions {
+        min_labelled: a.min_joints,
+        max_residual_mm: a.max_residual_mm,
+        ..LiftOptions::default()
+    };
+    if let Some(v) = a.aspects {
+        opts.aspects = v;
+    }
+    opts.validate().map_err(usage)?;
+    let dir = pose_dir(a.pose_model.as_deref())?;
+    let model = super::args::load_body(None)?;
+    let fm = FitModel::new(&model).map_err(bad_input)?;
+    let reg = LandmarkRegressor::load(&dir.join(REGRESSOR_FILE), &model).map_err(bad_input)?;
+    let prior = PosePrior::load(&dir.join(POSE_PRIOR_FILE), &fm).map_err(bad_input)?;
+    let lifter = Lifter::new(
+        &model,
+        &fm,
+        &reg,
+        guided_options(Some(Arc::new(prior))),
+        opts,
+    )
+    .map_err(exit::train)?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(a.jobs)
+        .build()
+        .map_err(|e| usage(format!("--jobs {}: {e}", a.jobs)))?;
+    let bar = super::args::counter_bar(0, "lifting ", "photos");
+    let start = Instant::now();
+    let summary = pool
+        .install(|| {
+            lift_labels(&lifter, &a.labels, &a.output, a.limit, &|done, total| {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64);
+            })
+        })
+        .map_err(exit::train)?;
+    bar.finish_and_clear();
+    let seconds = start.elapsed().as_secs_f64();
+    if a.json {
+        let v = serde_json::json!({"output": a.output, "seconds": seconds, "summary": summary});
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    for (split, c) in &summary.splits {
+        let rejected: Vec<String> = c.rejected.iter().map(|(k, v)| format!("{k} {v}")).collect();
+        println!(
+            "{split}: {} photos, {} people, {} kept ({:.1} %); not kept: {}",
+            c.photos,
+            c.people,
+            c.kept,
+            100.0 * c.kept as f64 / c.people.max(1) as f64,
+            if rejected.is_empty() {
+                "none".into()
+            } else {
+                rejected.join(", ")
+            }
+        );
+    }
+    println!(
+        "corpus: {} ({} parts computed, {} reused, {seconds:.0} s; COCO-derived, see NOTICE.txt)",
+        a.output.display(),
+        summary.parts_computed,
+        summary.parts_reused
+    );
+    Ok(())
+}
