@@ -70,6 +70,22 @@ fn lift_coco_writes_a_corpus_synth_reads_and_refuses_bad_input() {
         s(&out),
     ])
     .expect(0, &[]);
+    // Training draws the corpus's train clips too, and records it in the recipe.
+    let run_dir = tmp.join("run");
+    run(&[
+        "train", "--on-the-fly", "--pose-corpus", s(&out), "--steps", "1", "--batch", "1",
+        "--resolution", "32", "--eval-samples", "1", "--run-dir", s(&run_dir), "--out",
+        s(&run_dir.join("w.safetensors")),
+    ])
+    .expect(0, &[]);
+    let log = std::fs::read_to_string(run_dir.join("train.jsonl")).expect("log");
+    assert!(!log.is_empty());
+    run(&[
+        "train", "--on-the-fly", "--pose-corpus", s(&tmp.join("nope")), "--steps", "1",
+        "--resolution", "32", "--run-dir", s(&tmp.join("run2")), "--out",
+        s(&tmp.join("run2/w.safetensors")),
+    ])
+    .expect(BAD_INPUT, &["nope", "no such folder"]);
 
     // No such folder; a folder without label files; a broken label file.
     run(&[

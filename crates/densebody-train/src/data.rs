@@ -24,10 +24,13 @@ pub enum DataSource {
 }
 
 /// Pose sources of the synthesiser: procedural, plus the packaged clips unless
-/// `procedural_only`.
+/// `procedural_only`, plus the train clips of each pose corpus (docs/poses.md).
+/// Clips belong to a split, so corpus clips never reach test-split samples (the
+/// training monitor).
 pub(crate) fn pose_sources(
     model: &BodyModel,
     procedural_only: bool,
+    corpora: &[PathBuf],
 ) -> Result<PoseSources, TrainError> {
     let mut poses = PoseSources::procedural_only(model)?;
     if !procedural_only {
@@ -37,6 +40,23 @@ pub(crate) fn pose_sources(
                 "no packaged motion clips in {}: procedural poses only",
                 clips::CMU_DIR
             );
+        }
+        for dir in corpora {
+            if !dir.is_dir() {
+                return Err(TrainError::input(
+                    dir,
+                    format!("pose corpus {}: no such folder", dir.display()),
+                ));
+            }
+            let corpus = clips::load_corpus(dir, model, Split::Train)
+                .map_err(|e| TrainError::input(dir, e))?;
+            tracing::info!(
+                "{}: {} train clips, {} poses",
+                dir.display(),
+                corpus.len(),
+                corpus.iter().map(|c| c.frames.len()).sum::<usize>()
+            );
+            poses.clips.extend(corpus);
         }
     }
     Ok(poses)

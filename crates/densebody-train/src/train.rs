@@ -57,6 +57,9 @@ pub struct TrainOptions {
     /// Stop (after a checkpoint) once this step is reached, as if killed: for tests.
     pub stop_after: Option<u64>,
     pub procedural_only: bool,
+    /// Pose corpora whose train clips join the packaged clips (docs/poses.md). A
+    /// resumed run keeps its checkpoint's.
+    pub pose_corpus: Vec<PathBuf>,
     /// Write `out` in f16.
     pub half: bool,
     /// What a fresh run's network sees (an `init` network is widened or narrowed to
@@ -315,7 +318,7 @@ impl<'o> Run<'o> {
         let synth = Arc::new(Synthesizer::with_mapper(
             model.clone(),
             config,
-            pose_sources(&model, recipe.procedural_only)?,
+            pose_sources(&model, recipe.procedural_only, &recipe.pose_corpus)?,
             mapper.clone(),
         )?);
         let monitor: Vec<Sample> = (0..opts.eval_samples as u64)
@@ -554,6 +557,7 @@ fn fresh(opts: &TrainOptions) -> Result<(DenseBodyNet, Adam, TrainState), TrainE
         "joint_boost": opts.masks.joint_boost,
         "data": data,
         "procedural_only": opts.procedural_only,
+        "pose_corpus": opts.pose_corpus.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
         "resolution": opts.resolution,
         "input": net.cfg.input.name(),
         "rgb_dropout": opts.rgb_dropout,
@@ -578,6 +582,7 @@ struct Recipe {
     tv_lambda: f32,
     masks: MaskOptions,
     procedural_only: bool,
+    pose_corpus: Vec<PathBuf>,
     rgb_dropout: f32,
     depth_weight: f32,
 }
@@ -595,6 +600,15 @@ impl Recipe {
             procedural_only: r["procedural_only"]
                 .as_bool()
                 .unwrap_or(opts.procedural_only),
+            // Checkpoints from before the option drew no corpus.
+            pose_corpus: match r["pose_corpus"].as_array() {
+                Some(a) => a
+                    .iter()
+                    .filter_map(|v| v.as_str().map(PathBuf::from))
+                    .collect(),
+                None if r.is_object() => Vec::new(),
+                None => opts.pose_corpus.clone(),
+            },
             // A fresh run records it; checkpoints from before the option had none.
             rgb_dropout: f32_or("rgb_dropout", 0.0),
             depth_weight: f32_or("depth_weight", 1.0),

@@ -84,6 +84,10 @@ pub struct Args {
     /// Only procedural poses (no motion clips).
     #[arg(long)]
     pub procedural_only: bool,
+    /// A pose corpus (docs/poses.md) whose train clips join the motion clips; may be
+    /// given several times (e.g. data/poses/cmu and data/poses/coco).
+    #[arg(long, value_name = "DIR", conflicts_with = "procedural_only")]
+    pub pose_corpus: Vec<PathBuf>,
     /// Share of training samples whose RGB channels are blanked (input rgb+pose
     /// only): the network learns to place the body from the pose evidence alone.
     #[arg(long, default_value_t = 0.0, value_name = "P")]
@@ -186,6 +190,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         workers: args.workers,
         stop_after: args.stop_after,
         procedural_only: args.procedural_only,
+        pose_corpus: args.pose_corpus.clone(),
         rgb_dropout: args.rgb_dropout,
         depth_weight: args.depth_weight,
         half: args.half,
