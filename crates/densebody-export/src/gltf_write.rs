@@ -136,14 +136,14 @@ impl DocBuilder {
     }
 }
 
-fn quat_f32(q: &UnitQuaternion<f64>) -> [f32; 4] {
+pub(crate) fn quat_f32(q: &UnitQuaternion<f64>) -> [f32; 4] {
     let c = q.as_ref().coords; // x, y, z, w
     let v = [c.x as f32, c.y as f32, c.z as f32, c.w as f32];
     let n = v.iter().map(|x| x * x).sum::<f32>().sqrt();
     v.map(|x| x / n)
 }
 
-fn vec_f32(v: &Vector3<f64>) -> [f32; 3] {
+pub(crate) fn vec_f32(v: &Vector3<f64>) -> [f32; 3] {
     [v.x as f32, v.y as f32, v.z as f32]
 }
 
@@ -159,23 +159,59 @@ fn mat_cols(m: &Matrix4<f64>) -> [f32; 16] {
     out
 }
 
-/// Builds the glTF document for `avatar`.
-pub fn build(avatar: &Avatar<'_>, opts: &ExportOptions) -> Result<(DocBuilder, Prepared)> {
-    let p = Prepared::new(avatar, opts)?;
-    let mut d = DocBuilder {
-        root: json::Root {
-            asset: json::Asset {
-                generator: Some(format!("densebody {}", env!("CARGO_PKG_VERSION"))),
-                copyright: Some(format!(
-                    "Body model '{}': {}",
-                    avatar.model.name, avatar.model.licence
-                )),
+impl DocBuilder {
+    /// An empty document whose asset names densebody and the body model's licence.
+    pub fn for_model(model: &densebody_body::BodyModel) -> DocBuilder {
+        DocBuilder {
+            root: json::Root {
+                asset: json::Asset {
+                    generator: Some(format!("densebody {}", env!("CARGO_PKG_VERSION"))),
+                    copyright: Some(format!("Body model '{}': {}", model.name, model.licence)),
+                    ..Default::default()
+                },
                 ..Default::default()
             },
-            ..Default::default()
-        },
-        bin: Vec::new(),
-    };
+            bin: Vec::new(),
+        }
+    }
+}
+
+/// One avatar's nodes in a document: its skeleton's root joint and its skinned
+/// mesh node (both unparented: a scene or a placing node takes them).
+pub struct AvatarNodes {
+    pub root_joint: Index<json::Node>,
+    pub mesh_node: Index<json::Node>,
+}
+
+/// Builds the glTF document for `avatar`.
+pub fn build(avatar: &Avatar<'_>, opts: &ExportOptions) -> Result<(DocBuilder, Prepared)> {
+    let mut d = DocBuilder::for_model(avatar.model);
+    let (nodes, p) = append_avatar(&mut d, avatar, opts)?;
+    let scene = d.root.push(json::Scene {
+        extensions: None,
+        extras: extras(serde_json::json!({
+            "densebody": {
+                "body_model": avatar.model.name,
+                "rig": avatar.model.rigs[avatar.rig].name,
+                "rest_pose": format!("{:?}", opts.rest).to_lowercase(),
+                "beta": avatar.beta,
+            }
+        })),
+        name: Some(opts.name.clone()),
+        nodes: vec![nodes.root_joint, nodes.mesh_node],
+    });
+    d.root.scene = Some(scene);
+    Ok((d, p))
+}
+
+/// Adds `avatar` (mesh, material, joint nodes, skin) to `d`; the scene is the
+/// caller's. Names: the mesh and its node `<opts.name>_body`.
+pub fn append_avatar(
+    d: &mut DocBuilder,
+    avatar: &Avatar<'_>,
+    opts: &ExportOptions,
+) -> Result<(AvatarNodes, Prepared)> {
+    let p = Prepared::new(avatar, opts)?;
     use json::accessor::Type;
     use json::buffer::Target::{ArrayBuffer, ElementArrayBuffer};
     use json::mesh::Semantic;
@@ -243,7 +279,7 @@ pub fn build(avatar: &Avatar<'_>, opts: &ExportOptions) -> Result<(DocBuilder, P
             })
             .collect::<Vec<_>>()
     });
-    let material = add_material(&mut d, opts)?;
+    let material = add_material(d, opts)?;
     let mesh = d.root.push(json::Mesh {
         extensions: None,
         extras: (!p.morphs.is_empty()).then(|| extras(serde_json::json!({ "targetNames": p.morphs.iter().map(|m| &m.0).collect::<Vec<_>>() }))).flatten(),
@@ -260,13 +296,14 @@ pub fn build(avatar: &Avatar<'_>, opts: &ExportOptions) -> Result<(DocBuilder, P
         weights: (!p.morphs.is_empty()).then(|| vec![0.0; p.morphs.len()]),
     });
 
-    // Joint nodes first (node index = joint index), the mesh node last.
+    // Joint nodes first (node index = first + joint index), the mesh node last.
+    let first = d.root.nodes.len() as u32;
     let trs = p.local_trs(&p.pose_world);
     let nj = p.names.len();
     let mut children: Vec<Vec<Index<json::Node>>> = vec![Vec::new(); nj];
     for (c, par) in p.parents.iter().enumerate() {
         if let Some(par) = par {
-            children[*par].push(Index::new(c as u32));
+            children[*par].push(Index::new(first + c as u32));
         }
     }
     for c in 0..nj {
@@ -285,9 +322,9 @@ pub fn build(avatar: &Avatar<'_>, opts: &ExportOptions) -> Result<(DocBuilder, P
         extensions: None,
         extras: None,
         inverse_bind_matrices: Some(ibm),
-        joints: (0..nj as u32).map(Index::new).collect(),
+        joints: (first..first + nj as u32).map(Index::new).collect(),
         name: Some(avatar.model.rigs[avatar.rig].name.clone()),
-        skeleton: Some(Index::new(0)),
+        skeleton: Some(Index::new(first)),
     });
     let mesh_node = d.root.push(json::Node {
         name: Some(format!("{}_body", opts.name)),
@@ -295,21 +332,11 @@ pub fn build(avatar: &Avatar<'_>, opts: &ExportOptions) -> Result<(DocBuilder, P
         skin: Some(skin),
         ..Default::default()
     });
-    let scene = d.root.push(json::Scene {
-        extensions: None,
-        extras: extras(serde_json::json!({
-            "densebody": {
-                "body_model": avatar.model.name,
-                "rig": avatar.model.rigs[avatar.rig].name,
-                "rest_pose": format!("{:?}", opts.rest).to_lowercase(),
-                "beta": avatar.beta,
-            }
-        })),
-        name: Some(opts.name.clone()),
-        nodes: vec![Index::new(0), mesh_node],
-    });
-    d.root.scene = Some(scene);
-    Ok((d, p))
+    let nodes = AvatarNodes {
+        root_joint: Index::new(first),
+        mesh_node,
+    };
+    Ok((nodes, p))
 }
 
 fn add_material(d: &mut DocBuilder, opts: &ExportOptions) -> Result<Index<json::Material>> {

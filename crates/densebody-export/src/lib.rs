@@ -16,6 +16,7 @@ pub mod gltf_write;
 pub mod json;
 pub mod obj;
 pub mod pose_map;
+pub mod scene;
 pub mod skeleton;
 pub mod texture;
 pub mod usd;
@@ -25,6 +26,7 @@ pub use densebody_body::poses::t_pose;
 pub use error::{ExportError, Result};
 pub use json::{FitParams, NamedPoints, Reconstruction};
 pub use pose_map::map_pose;
+pub use scene::{Placement, Scene, SceneAvatar, SceneCamera};
 pub use skeleton::Prepared;
 pub use texture::{bake_texture, bake_texture_stats, BakeStats, TextureSource};
 

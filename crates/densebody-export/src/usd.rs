@@ -63,7 +63,7 @@ pub fn joint_paths(p: &Prepared) -> Vec<String> {
     paths
 }
 
-fn fmt_matrix(m: &Matrix4<f64>) -> String {
+pub(crate) fn fmt_matrix(m: &Matrix4<f64>) -> String {
     // USD matrices are row-vector: rows are the columns of our column-vector matrix.
     let row = |c: usize| {
         format!(
@@ -97,18 +97,44 @@ pub fn usda_text(
     opts: &ExportOptions,
     texture_file: Option<&str>,
 ) -> Result<(String, Prepared)> {
-    let p = Prepared::new(avatar, opts)?;
     let root = usd_identifier(&opts.name);
+    let mut s = stage_header(avatar.model, &root, "densebody avatar");
+    let p = write_skel_root(&mut s, avatar, opts, &format!("/{root}"), None, texture_file)?;
+    Ok((s, p))
+}
+
+/// The layer header: `default` the default prim, Y up, metres, one time code.
+pub(crate) fn stage_header(model: &densebody_body::BodyModel, default: &str, doc: &str) -> String {
+    format!(
+        "#usda 1.0\n(\n    defaultPrim = \"{default}\"\n    doc = \"{doc}; body model '{}': {}\"\n    metersPerUnit = 1\n    startTimeCode = 0\n    endTimeCode = 0\n    upAxis = \"Y\"\n)\n\n",
+        model.name,
+        model.licence.replace('"', "'")
+    )
+}
+
+/// Appends the avatar as `def SkelRoot` at the absolute prim path `prim` (its
+/// last element the prim's name), placed by `xform` (parent from avatar,
+/// column-vector) when given.
+pub(crate) fn write_skel_root(
+    s: &mut String,
+    avatar: &Avatar<'_>,
+    opts: &ExportOptions,
+    prim: &str,
+    xform: Option<&Matrix4<f64>>,
+    texture_file: Option<&str>,
+) -> Result<Prepared> {
+    let p = Prepared::new(avatar, opts)?;
+    let name = prim.rsplit('/').next().unwrap_or(prim);
     let paths = joint_paths(&p);
     let tokens = list(&paths, |s| format!("\"{s}\""));
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "#usda 1.0\n(\n    defaultPrim = \"{root}\"\n    doc = \"densebody avatar; body model '{}': {}\"\n    metersPerUnit = 1\n    startTimeCode = 0\n    endTimeCode = 0\n    upAxis = \"Y\"\n)\n",
-        avatar.model.name,
-        avatar.model.licence.replace('"', "'")
-    );
-    let _ = writeln!(s, "def SkelRoot \"{root}\"\n{{");
+    let _ = writeln!(s, "def SkelRoot \"{name}\"\n{{");
+    if let Some(m) = xform {
+        let _ = writeln!(
+            s,
+            "    matrix4d xformOp:transform = {}\n    uniform token[] xformOpOrder = [\"xformOp:transform\"]\n",
+            fmt_matrix(m)
+        );
+    }
     // Skeleton.
     let rest = p.local_trs(&p.bind_world);
     let rest_m: Vec<Matrix4<f64>> = rest
@@ -133,7 +159,7 @@ pub fn usda_text(
     );
     let _ = writeln!(
         s,
-        "        rel skel:animationSource = </{root}/Skeleton/Pose>\n"
+        "        rel skel:animationSource = <{prim}/Skeleton/Pose>\n"
     );
     let pose = p.local_trs(&p.pose_world);
     let _ = writeln!(s, "        def SkelAnimation \"Pose\"\n        {{");
@@ -217,8 +243,8 @@ pub fn usda_text(
         "        matrix4d primvars:skel:geomBindTransform = {}",
         fmt_matrix(&Matrix4::identity())
     );
-    let _ = writeln!(s, "        rel skel:skeleton = </{root}/Skeleton>");
-    let _ = writeln!(s, "        rel material:binding = </{root}/Looks/skin>");
+    let _ = writeln!(s, "        rel skel:skeleton = <{prim}/Skeleton>");
+    let _ = writeln!(s, "        rel material:binding = <{prim}/Looks/skin>");
     let _ = writeln!(s, "        uniform token subdivisionScheme = \"none\"");
     if !p.morphs.is_empty() {
         let names: Vec<String> = p.morphs.iter().map(|m| m.0.clone()).collect();
@@ -230,7 +256,7 @@ pub fn usda_text(
         let _ = writeln!(
             s,
             "        rel skel:blendShapeTargets = {}",
-            list(&names, |n| format!("</{root}/Body/{n}>"))
+            list(&names, |n| format!("<{prim}/Body/{n}>"))
         );
         for (n, offs) in &p.morphs {
             let _ = writeln!(s, "\n        def BlendShape \"{n}\"\n        {{\n            uniform vector3f[] offsets = {}\n        }}", list(offs, v3));
@@ -244,12 +270,12 @@ pub fn usda_text(
     );
     let _ = writeln!(
         s,
-        "            token outputs:surface.connect = </{root}/Looks/skin/Surface.outputs:surface>"
+        "            token outputs:surface.connect = <{prim}/Looks/skin/Surface.outputs:surface>"
     );
     let _ = writeln!(s, "            def Shader \"Surface\"\n            {{\n                uniform token info:id = \"UsdPreviewSurface\"");
     match texture_file {
         Some(_) => {
-            let _ = writeln!(s, "                color3f inputs:diffuseColor.connect = </{root}/Looks/skin/Texture.outputs:rgb>");
+            let _ = writeln!(s, "                color3f inputs:diffuseColor.connect = <{prim}/Looks/skin/Texture.outputs:rgb>");
         }
         None => {
             let _ = writeln!(
@@ -262,7 +288,7 @@ pub fn usda_text(
     if let Some(f) = texture_file {
         let _ = writeln!(
             s,
-            "\n            def Shader \"Texture\"\n            {{\n                uniform token info:id = \"UsdUVTexture\"\n                asset inputs:file = @./{f}@\n                float2 inputs:st.connect = </{root}/Looks/skin/St.outputs:result>\n                float3 outputs:rgb\n            }}"
+            "\n            def Shader \"Texture\"\n            {{\n                uniform token info:id = \"UsdUVTexture\"\n                asset inputs:file = @./{f}@\n                float2 inputs:st.connect = <{prim}/Looks/skin/St.outputs:result>\n                float3 outputs:rgb\n            }}"
         );
         let _ = writeln!(
             s,
@@ -270,7 +296,7 @@ pub fn usda_text(
         );
     }
     let _ = writeln!(s, "        }}\n    }}\n}}");
-    Ok((s, p))
+    Ok(p)
 }
 
 /// Writes a .usda (and `<stem>_texture.png` next to it when a texture is given).
@@ -282,17 +308,22 @@ pub fn write_usda(avatar: &Avatar<'_>, opts: &ExportOptions, path: &Path) -> Res
                 .and_then(|s| s.to_str())
                 .unwrap_or("avatar");
             let name = format!("{stem}_texture.png");
-            let mut png = Vec::new();
-            image::DynamicImage::ImageRgb8(img.clone())
-                .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-                .map_err(|e| ExportError::Param(format!("cannot encode texture PNG: {e}")))?;
-            write_atomic(&path.with_file_name(&name), &png)?;
+            write_texture_png(img, &path.with_file_name(&name))?;
             Some(name)
         }
         None => None,
     };
     let (text, _) = usda_text(avatar, opts, tex_name.as_deref())?;
     write_atomic(path, text.as_bytes())
+}
+
+/// Writes a texture as PNG (atomically).
+pub(crate) fn write_texture_png(img: &image::RgbImage, path: &Path) -> Result<()> {
+    let mut png = Vec::new();
+    image::DynamicImage::ImageRgb8(img.clone())
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .map_err(|e| ExportError::Param(format!("cannot encode texture PNG: {e}")))?;
+    write_atomic(path, &png)
 }
 
 /// A Python interpreter that can `import pxr` (usd-core): `$DENSEBODY_USD_PYTHON`,
