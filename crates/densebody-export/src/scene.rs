@@ -71,7 +71,7 @@ pub struct SceneAvatar<'a> {
 /// The photo's camera in the scene: placed with glTF's camera axes (local x
 /// right, y up, looking along -z), a pinhole of `yfov` (radians) over an image of
 /// `aspect` (width / height).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SceneCamera {
     pub placement: Placement,
     pub yfov: f64,

@@ -41,6 +41,7 @@ mod person_box;
 pub mod predictor;
 pub mod preview;
 mod reconstruct;
+pub mod scene;
 mod shared_model;
 pub mod staging;
 mod to_files;
