@@ -195,22 +195,38 @@ pub fn plan(
         .collect()
 }
 
-/// The output of person `index` of a photo: `a/b.glb` -> `a/b.p<index>.glb`
-/// (`batch --all-people`).
+/// The output of person `index` of a photo: `a/b.glb` -> `a/b.person<index>.glb`
+/// (`--people all`).
 pub fn person_output(path: &Path, index: usize) -> PathBuf {
     let ext = path.extension().map(|e| e.to_string_lossy().into_owned());
     let stem = path.file_stem().unwrap_or_default().to_string_lossy();
     let name = match ext {
-        Some(e) => format!("{stem}.p{index}.{e}"),
-        None => format!("{stem}.p{index}"),
+        Some(e) => format!("{stem}.person{index}.{e}"),
+        None => format!("{stem}.person{index}"),
     };
     path.with_file_name(name)
 }
 
+/// The name an output of person `N` had before `--people all` (`batch
+/// --all-people` wrote `a/b.pN.glb` for `a/b.personN.glb`); None for other names.
+pub fn legacy_person_output(path: &Path) -> Option<PathBuf> {
+    let name = path.file_name()?.to_str()?;
+    let (head, ext) = name.rsplit_once('.')?;
+    let (stem, index) = head.rsplit_once(".person")?;
+    index.parse::<usize>().ok()?;
+    Some(path.with_file_name(format!("{stem}.p{index}.{ext}")))
+}
+
 /// Whether every output of `item` exists under its final name. Outputs only get
 /// their final name by a rename after a complete write, so existing means complete.
+/// A person's output also counts under its earlier name ([`legacy_person_output`]),
+/// so `--resume` skips photos that `--all-people` finished before the rename.
 pub fn is_complete(item: &BatchItem) -> bool {
     item.outputs.iter().all(|o| o.is_file())
+        || item
+            .outputs
+            .iter()
+            .all(|o| legacy_person_output(o).is_some_and(|l| l.is_file()))
 }
 
 /// What a successful per-file operation reports back.
@@ -220,14 +236,16 @@ pub struct ItemInfo {
     pub fit_residual_mm: Option<f64>,
     /// Non-fatal problems (e.g. a poor fit).
     pub warnings: Vec<String>,
-    /// One entry per person written (`--all-people`); empty otherwise.
+    /// One entry per person written (`--people all`); empty otherwise.
     pub people: Vec<PersonReport>,
+    /// The scene files written (`--scene`); empty otherwise.
+    pub scene: Vec<String>,
 }
 
-/// One person of a photo in the report (`--all-people`).
+/// One person of a photo in the report (`--people all`).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PersonReport {
-    /// Index from the left, as in the output names (`<stem>.p<index>.<ext>`).
+    /// Index from the left, as in the output names (`<stem>.person<index>.<ext>`).
     pub index: usize,
     /// Serialised as `[x, y, w, h]`, photo pixels.
     pub person_box: crate::PersonBox,
@@ -279,9 +297,12 @@ pub struct ReportEntry {
     pub error: Option<String>,
     /// The exit code `densebody reconstruct` would give this file (0 when ok).
     pub exit_code: i32,
-    /// The people written (`--all-people`).
+    /// The people written (`--people all`).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub people: Vec<PersonReport>,
+    /// The scene of all people (`--scene`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub scene: Vec<String>,
 }
 
 /// The `--report` file.
@@ -353,6 +374,7 @@ pub fn run_batch(
                     error: Some("internal error: the worker thread stopped".into()),
                     exit_code: (opts.exit_code_of)(ErrorKind::Failure),
                     people: Vec::new(),
+                    scene: Vec::new(),
                 })
         })
         .collect();
@@ -385,6 +407,7 @@ fn run_item(item: &BatchItem, opts: &RunOptions, op: &dyn ItemOp) -> ReportEntry
         error: None,
         exit_code: 0,
         people: Vec::new(),
+        scene: Vec::new(),
     };
     let result = (|| -> Result<Option<ItemInfo>, PipelineError> {
         if opts.resume && is_complete(item) {
@@ -423,6 +446,7 @@ fn run_item(item: &BatchItem, opts: &RunOptions, op: &dyn ItemOp) -> ReportEntry
             entry.fit_residual_mm = info.fit_residual_mm;
             entry.warnings = info.warnings;
             entry.people = info.people;
+            entry.scene = info.scene;
         }
         Ok(None) => entry.status = Status::Skipped,
         Err(e) => {

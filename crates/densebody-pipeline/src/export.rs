@@ -144,6 +144,26 @@ pub fn texture(ctx: &ExportContext) -> Result<RgbImage> {
     })
 }
 
+/// The avatar of a reconstruction and its export options (rig, rest pose, shape
+/// keys, influences, texture as asked), named `name`.
+pub fn avatar<'a>(ctx: &ExportContext<'a>, name: String) -> Result<(Avatar<'a>, ExportOptions)> {
+    let bad = |e: densebody_export::ExportError| PipelineError::failed("the avatar", e);
+    let rig = ctx.opts.rig.resolve(ctx.model).map_err(bad)?;
+    let avatar = Avatar::from_fit(ctx.model, rig, &ctx.fit.beta, &ctx.fit.pose()).map_err(bad)?;
+    let opts = ExportOptions {
+        rest: ctx.opts.rest_pose,
+        shape_keys: ctx.opts.shape_keys,
+        influences: ctx.opts.influences.count(),
+        texture: if ctx.opts.texture {
+            Some(texture(ctx)?)
+        } else {
+            None
+        },
+        name,
+    };
+    Ok((avatar, opts))
+}
+
 /// Writes every output of one reconstruction. The avatar (skeleton, skin, pose)
 /// and the texture are built once, only if some output needs them.
 pub fn write_all(ctx: &ExportContext, outputs: &[OutputFile]) -> Result<()> {
@@ -157,21 +177,7 @@ pub fn write_all(ctx: &ExportContext, outputs: &[OutputFile]) -> Result<()> {
             continue;
         }
         if mesh.is_none() {
-            let rig = ctx.opts.rig.resolve(ctx.model).map_err(|e| fail(o, &e))?;
-            let avatar = Avatar::from_fit(ctx.model, rig, &ctx.fit.beta, &ctx.fit.pose())
-                .map_err(|e| fail(o, &e))?;
-            let opts = ExportOptions {
-                rest: ctx.opts.rest_pose,
-                shape_keys: ctx.opts.shape_keys,
-                influences: ctx.opts.influences.count(),
-                texture: if ctx.opts.texture {
-                    Some(texture(ctx)?)
-                } else {
-                    None
-                },
-                name: avatar_name(&ctx.photo.path),
-            };
-            mesh = Some((avatar, opts));
+            mesh = Some(avatar(ctx, avatar_name(&ctx.photo.path)).map_err(|e| fail(o, &e))?);
         }
         if let Some((avatar, opts)) = &mesh {
             densebody_export::export_as(avatar, opts, o.format, &o.write_to)

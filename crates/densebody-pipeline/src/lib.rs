@@ -59,7 +59,7 @@ pub use outcome::{Outcome, PersonInfo, StageTimes};
 pub use people::{keypoints_in_crop, PersonChoice};
 pub use person_box::PersonBox;
 pub use predictor::{NetPredictor, Predictor, TemplatePredictor};
-pub use to_files::{all_people_outputs, PhotoOp};
+pub use to_files::{all_people_outputs, scene_outputs, GroupOutputs, People, PhotoOp};
 
 use framing::NormBox;
 use shared_model::SharedFitModel;

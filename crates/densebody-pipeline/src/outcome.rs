@@ -51,6 +51,8 @@ pub struct Outcome {
     pub joints_3d: Vec<[f32; 3]>,
     /// Wall time of each stage of this reconstruction.
     pub times: StageTimes,
+    /// The fit itself (`--scene` places it, the group preview draws it).
+    pub fit: std::sync::Arc<densebody_fit::FitResult>,
 }
 
 /// Wall time of each stage of one reconstruction, milliseconds (0 for a stage that

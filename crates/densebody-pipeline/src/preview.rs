@@ -11,6 +11,8 @@ use densebody_photo::CropBox;
 
 use crate::error::{PipelineError, Result};
 
+pub mod group;
+
 /// Previews are drawn at most this many pixels on the longer side.
 const MAX_SIDE: u32 = 2048;
 

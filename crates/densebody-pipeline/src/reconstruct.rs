@@ -238,6 +238,7 @@ impl Pipeline {
                 .map(|p| p.map(|v| v / fit.scale))
                 .collect(),
             times,
+            fit: std::sync::Arc::new(fit),
         })
     }
 

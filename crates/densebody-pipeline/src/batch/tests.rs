@@ -29,6 +29,7 @@ fn copy_op(item: &BatchItem, temps: &[PathBuf]) -> Result<ItemInfo, PipelineErro
         fit_residual_mm: Some(bytes.len() as f64),
         warnings: vec![],
         people: vec![],
+        scene: vec![],
     })
 }
 
@@ -344,12 +345,34 @@ fn report_and_atomic_write() {
 fn person_outputs_are_numbered_before_the_extension() {
     assert_eq!(
         person_output(Path::new("out/a/b.glb"), 2),
-        Path::new("out/a/b.p2.glb")
+        Path::new("out/a/b.person2.glb")
     );
     assert_eq!(
         person_output(Path::new("out/b.jpg.glb"), 0),
-        Path::new("out/b.jpg.p0.glb")
+        Path::new("out/b.jpg.person0.glb")
     );
+    assert_eq!(
+        legacy_person_output(Path::new("out/b.jpg.person12.glb")).unwrap(),
+        Path::new("out/b.jpg.p12.glb")
+    );
+    for other in ["out/b.glb", "out/b.personx.glb", "out/person3"] {
+        assert_eq!(legacy_person_output(Path::new(other)), None, "{other}");
+    }
+}
+
+#[test]
+fn resume_counts_outputs_written_under_the_earlier_person_names() {
+    let d = tempfile::tempdir().unwrap();
+    let item = BatchItem {
+        input: d.path().join("a.jpg"),
+        rel: "a.jpg".into(),
+        outputs: vec![d.path().join("a.person0.glb"), d.path().join("a.person0.json")],
+    };
+    assert!(!is_complete(&item));
+    std::fs::write(d.path().join("a.p0.glb"), "old").unwrap();
+    assert!(!is_complete(&item), "one of two legacy outputs");
+    std::fs::write(d.path().join("a.p0.json"), "old").unwrap();
+    assert!(is_complete(&item));
 }
 
 #[test]
