@@ -36,6 +36,24 @@ impl Pipeline {
         Ok(outcome)
     }
 
+    /// [`Pipeline::reconstruct_people`] to final names: `outputs` are the base
+    /// names (`avatar.glb`), person N's become `avatar.personN.glb`, the scene
+    /// `avatar.scene.glb` / `.usda`; all staged together and moved into place only
+    /// when every person succeeded.
+    pub fn reconstruct_people_to(
+        &self,
+        photo: &Photo,
+        opts: &ReconstructOptions,
+        outputs: &[PathBuf],
+        group: &GroupOutputs,
+    ) -> Result<ItemInfo> {
+        let finals: Vec<PathBuf> = outputs.iter().map(|o| person_output(o, 0)).collect();
+        let staged = Staged::prepare(&finals)?;
+        let info = self.reconstruct_people(photo, &staged.output_files()?, opts, group)?;
+        staged.commit()?;
+        Ok(info)
+    }
+
     /// Every person of `photo` (`--people all`), person N's files named
     /// `<stem>.personN.<ext>` beside person 0's, whose names `files` holds
     /// (`a/b.person0.glb`, see [`all_people_outputs`]); with `group.scene` also

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::sync::Mutex;
 
 use densebody_pipeline::batch::{self, BatchItem, ReportEntry, RunOptions, Shard, Status};
-use densebody_pipeline::{all_people_outputs, output_format, PhotoOp};
+use densebody_pipeline::{all_people_outputs, output_format, GroupOutputs, People, PhotoOp};
 
 use super::args::{ExportArgs, PipelineArgs};
 use crate::exit::{self, bad_input, CliError};
@@ -13,7 +13,8 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 const EXAMPLE: &str = "Examples:
   densebody batch photos/ -o avatars/ --jobs 2 --report report.json
   densebody batch photos/ -o avatars/ --format glb,json --resume
-  densebody batch /mnt/photos -o /mnt/avatars --shard 3/16 --resume   # machine 3 of 16";
+  densebody batch /mnt/photos -o /mnt/avatars --shard 3/16 --resume   # machine 3 of 16
+  densebody batch groups/ -o avatars/ --people all --scene             # a.person0.glb, ..., a.scene.glb";
 
 /// Arguments of `densebody batch`.
 #[derive(clap::Args)]
@@ -45,10 +46,19 @@ pub struct Args {
     /// Print the summary (or the --dry-run list) as JSON on stdout.
     #[arg(long)]
     pub json: bool,
-    /// One avatar per person found in a photo, `<stem>.p<N>.<ext>` (N from the
-    /// left, 0-based); the report lists them. Needs the pose model.
-    #[arg(long, conflicts_with = "no_pose_model")]
+    /// Whose avatars: `largest` (default), `all` (one avatar per person found,
+    /// `<stem>.person<N>.<ext>`, N from the left from 0; the report lists them;
+    /// needs the pose model) or an index N (person N of every photo).
+    #[arg(long, value_name = "WHO", value_parser = super::reconstruct::parse_people)]
+    pub people: Option<People>,
+    /// Deprecated spelling of `--people all` (its outputs were named
+    /// `<stem>.p<N>.<ext>`; --resume still counts those as done).
+    #[arg(long, hide = true, conflicts_with = "people")]
     pub all_people: bool,
+    /// With --people all: also every person of a photo together, standing on one
+    /// floor, as `<stem>.scene.glb` and `<stem>.scene.usda`.
+    #[arg(long)]
+    pub scene: bool,
     #[command(flatten)]
     pub pipeline: PipelineArgs,
     #[command(flatten)]
@@ -99,8 +109,28 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.input.display()
         )));
     }
+    let people = if args.all_people {
+        tracing::warn!("--all-people is deprecated: use --people all");
+        People::All
+    } else {
+        args.people.unwrap_or_default()
+    };
+    if args.scene && people != People::All {
+        return Err(CliError {
+            code: exit::USAGE,
+            message: "--scene needs --people all".into(),
+        }
+        .into());
+    }
+    if people == People::All && args.pipeline.no_pose_model {
+        return Err(CliError {
+            code: exit::USAGE,
+            message: "--people all needs the pose model (drop --no-pose-model)".into(),
+        }
+        .into());
+    }
     let mut items = batch::plan(&args.input, &args.output, &files, &formats, shard);
-    if args.all_people {
+    if people == People::All {
         all_people_outputs(&mut items);
     }
     tracing::info!(
@@ -136,7 +166,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let op = PhotoOp {
         pipeline: pipeline.as_ref(),
         export,
-        all_people: args.all_people,
+        people,
+        group: GroupOutputs {
+            scene: args.scene,
+            preview: None,
+        },
     };
     let bar = progress_bar(items.len() as u64);
     let failures = Mutex::new(Vec::new());

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use densebody_photo::{load_photo, PhotoLimits};
-use densebody_pipeline::{output_format, PersonBox, PersonChoice};
+use densebody_pipeline::{output_format, GroupOutputs, People, PersonBox, PersonChoice};
 
 use super::args::{ExportArgs, PipelineArgs};
 use crate::exit::{bad_input, pipeline as pipeline_error, usage};
@@ -11,7 +11,8 @@ use crate::exit::{bad_input, pipeline as pipeline_error, usage};
 const EXAMPLE: &str = "Examples:
   densebody reconstruct photo.jpg -o avatar.glb
   densebody reconstruct photo.jpg -o avatar.glb -o avatar.json --rig mixamo --preview check.png
-  densebody reconstruct group.jpg -o left.usda --bbox 120,40,300,820   # pick one person";
+  densebody reconstruct group.jpg -o left.usda --bbox 120,40,300,820   # pick one person
+  densebody reconstruct group.jpg -o team.glb --people all --scene     # team.person0.glb, ..., team.scene.glb + .usda";
 
 /// Arguments of `densebody reconstruct`.
 #[derive(clap::Args)]
@@ -28,8 +29,17 @@ pub struct Args {
     #[arg(long, value_name = "X,Y,W,H", conflicts_with = "person")]
     pub bbox: Option<String>,
     /// Which person, counted from the left from 0 (default: the largest).
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", conflicts_with = "people")]
     pub person: Option<usize>,
+    /// Whose avatars: `largest` (default), `all` (one avatar each, OUT.glb ->
+    /// OUT.person0.glb, OUT.person1.glb, ... from the left; needs the pose model)
+    /// or an index N (as --person N).
+    #[arg(long, value_name = "WHO", conflicts_with = "bbox", value_parser = parse_people)]
+    pub people: Option<People>,
+    /// With --people all: also every person together at their places in the
+    /// photo, standing on one floor, as OUT.scene.glb and OUT.scene.usda.
+    #[arg(long)]
+    pub scene: bool,
     /// Also write a PNG with the fitted outline and joints over the photo.
     #[arg(long, value_name = "P.png")]
     pub preview: Option<PathBuf>,
@@ -44,6 +54,11 @@ pub struct Args {
     pub pipeline: PipelineArgs,
     #[command(flatten)]
     pub export: ExportArgs,
+}
+
+/// Parses `--people` (largest, all or an index).
+pub fn parse_people(s: &str) -> Result<People, String> {
+    s.parse().map_err(|e: densebody_pipeline::PipelineError| e.to_string())
 }
 
 /// Parses `X,Y,W,H` (photo pixels, W and H > 0).
@@ -103,13 +118,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             )));
         }
     }
+    let people = args.people.unwrap_or_default();
+    if args.scene && people != People::All {
+        return Err(usage("--scene needs --people all"));
+    }
     progress(0.1, "loading network and body model");
     let pipeline = args.pipeline.load()?;
     progress(0.3, "predicting and fitting");
-    let choice = match (bbox, args.person) {
-        (Some(b), _) => PersonChoice::Box(b),
-        (None, Some(n)) => PersonChoice::Index(n),
-        (None, None) => PersonChoice::Largest,
+    if people == People::All {
+        return run_all(&args, &pipeline, &photo, &export, progress);
+    }
+    let choice = match (bbox, args.person, people) {
+        (Some(b), _, _) => PersonChoice::Box(b),
+        (None, Some(n), _) | (None, None, People::Index(n)) => PersonChoice::Index(n),
+        (None, None, _) => PersonChoice::Largest,
     };
     let outcome = pipeline
         .reconstruct_to(&photo, &export, choice, outputs, args.preview.as_deref())
@@ -143,6 +165,51 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         eprintln!("landmark error {px:.1} px (median, fitted vs detected)");
     } else {
         eprintln!("fit residual {:.1} mm", outcome.fit_residual_mm);
+    }
+    progress(1.0, "done");
+    Ok(())
+}
+
+/// `--people all`: every person's outputs, the scene and the group preview.
+fn run_all(
+    args: &Args,
+    pipeline: &densebody_pipeline::Pipeline,
+    photo: &densebody_photo::Photo,
+    export: &densebody_pipeline::ReconstructOptions,
+    progress: impl Fn(f32, &str),
+) -> anyhow::Result<()> {
+    if !pipeline.has_pose_model() {
+        return Err(usage("--people all needs the pose model (drop --no-pose-model)"));
+    }
+    let group = GroupOutputs {
+        scene: args.scene,
+        preview: args.preview.clone(),
+    };
+    let info = pipeline
+        .reconstruct_people_to(photo, export, &args.output, &group)
+        .map_err(pipeline_error)?;
+    progress(0.95, "writing outputs");
+    for w in &info.warnings {
+        eprintln!("warning: {}: {w}", args.photo.display());
+    }
+    if args.json {
+        let json = serde_json::json!({
+            "photo": args.photo.display().to_string(),
+            "people": info.people,
+            "scene": info.scene,
+            "warnings": info.warnings,
+        });
+        println!("{}", serde_json::to_string_pretty(&json)?);
+    } else {
+        eprintln!(
+            "{} people{}",
+            info.people.len(),
+            if info.scene.is_empty() {
+                String::new()
+            } else {
+                format!(", scene {}", info.scene.join(", "))
+            }
+        );
     }
     progress(1.0, "done");
     Ok(())
