@@ -1,5 +1,5 @@
 //! The pose model in the real pipeline: people are found (all of them with
-//! `batch --all-people`), photos without a person are refused, `--person` picks.
+//! `batch --people all`), photos without a person are refused, `--person` picks.
 
 mod common;
 use common::*;
@@ -104,7 +104,9 @@ fn all_people_writes_one_avatar_per_person() {
         s(&inp),
         "-o",
         s(&out),
-        "--all-people",
+        "--people",
+        "all",
+        "--scene",
         "--format",
         "glb,json",
         "--report",
@@ -114,7 +116,14 @@ fn all_people_writes_one_avatar_per_person() {
     .expect(4, &["wall.png", "no person found"]);
     assert_eq!(
         files_under(&out),
-        ["two.p0.glb", "two.p0.json", "two.p1.glb", "two.p1.json"]
+        [
+            "two.person0.glb",
+            "two.person0.json",
+            "two.person1.glb",
+            "two.person1.json",
+            "two.scene.glb",
+            "two.scene.usda"
+        ]
     );
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&rep).unwrap()).unwrap();
     let files = v["files"].as_array().unwrap();
@@ -126,32 +135,44 @@ fn all_people_writes_one_avatar_per_person() {
     assert_eq!(wall["exit_code"], 3, "{wall}");
     // The JSON of person 1 holds what the pose model saw.
     let rec: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("two.p1.json")).unwrap()).unwrap();
+        serde_json::from_slice(&std::fs::read(out.join("two.person1.json")).unwrap()).unwrap();
     assert_eq!(rec["person"]["index"], 1);
     assert_eq!(rec["person"]["landmarks"].as_object().unwrap().len(), 33);
     assert_eq!(rec["person"]["joints_seen"].as_object().unwrap().len(), 24);
-    // --resume finds both people's files complete.
-    run(&[
-        "batch",
-        s(&inp),
-        "-o",
-        s(&out),
-        "--all-people",
-        "--format",
-        "glb,json",
-        "--resume",
-    ])
-    .expect(4, &[]);
+    assert_eq!(
+        two["scene"],
+        serde_json::json!([s(&out.join("two.scene.glb")), s(&out.join("two.scene.usda"))]),
+        "{two}"
+    );
+    // --resume finds both people's files complete, also through the deprecated
+    // --all-people, and also under the names --all-people used to write.
+    let resumed = |flags: &[&str]| {
+        let mut args = vec!["batch", s(&inp), "-o", s(&out), "--format", "glb,json", "--resume", "--json"];
+        args.extend_from_slice(flags);
+        let r = run(&args);
+        r.expect(4, &[]);
+        let v: serde_json::Value = serde_json::from_str(&r.stdout).unwrap();
+        v["skipped"].as_u64().unwrap()
+    };
+    assert_eq!(resumed(&["--people", "all"]), 1);
+    assert_eq!(resumed(&["--all-people"]), 1);
+    for (new, old) in [("two.person0.glb", "two.p0.glb"), ("two.person0.json", "two.p0.json")] {
+        std::fs::rename(out.join(new), out.join(old)).unwrap();
+    }
+    assert_eq!(resumed(&["--people", "all"]), 1);
+    assert_eq!(resumed(&[]), 0, "the largest person's two.glb is not there");
     // Without the pose model there are no people to list.
     run(&[
         "batch",
         s(&inp),
         "-o",
         s(&out),
-        "--all-people",
+        "--people",
+        "all",
         "--no-pose-model",
     ])
-    .expect(2, &[]);
+    .expect(2, &["needs the pose model"]);
+    run(&["batch", s(&inp), "-o", s(&out), "--scene"]).expect(2, &["--scene needs --people all"]);
 }
 
 /// Weights of a network conditioned on the pose model's evidence run with the pose
