@@ -3,13 +3,15 @@
 
     tools/.venv-bpy/bin/python tools/blender_addon_test.py --zip ADDON.zip \
         --photo PHOTO.jpg (--densebody target/release/densebody | --expect-bundled) \
-        --workdir DIR [--bvh F.bvh]
+        --workdir DIR [--bvh F.bvh] [--group-photo TWO_PEOPLE.png]
 
 Installs the add-on zip into a throw-away Blender user folder, runs
 import_scene.densebody_photo on the photo and checks the armature (named after
 the photo, selected), the mesh, its vertex groups and shape keys; then the error
 path (a text file named .jpg), Pose from Photo on a CMU-named armature, and
-Animate from BVH when --bvh is given. Prints a JSON summary; exit 0 = all passed.
+Animate from BVH when --bvh is given; with --group-photo (a photo of several
+people) the "All people" import: one armature per person, standing on one floor.
+Prints a JSON summary; exit 0 = all passed.
 
 --densebody sets the program's path in the add-on preferences (a zip without a
 program). --expect-bundled is for the platform zip of tools/package.sh: no
@@ -33,6 +35,7 @@ ap.add_argument("--densebody")
 ap.add_argument("--expect-bundled", action="store_true")
 ap.add_argument("--workdir", required=True)
 ap.add_argument("--bvh")
+ap.add_argument("--group-photo")
 args = ap.parse_args()
 if bool(args.densebody) == args.expect_bundled:
     ap.error("give exactly one of --densebody and --expect-bundled")
@@ -147,6 +150,42 @@ check("several photos at once", res == {"FINISHED"} and sorted(got) == ["alice",
 for n in ("alice", "bob"):
     for o in [o for o in bpy.data.objects if o.name == n or o.name == f"{n}_body"]:
         bpy.data.objects.remove(o, do_unlink=True)
+
+# 2c. All people: every person of a group photo, placed as in the photo.
+if args.group_photo:
+    gname = os.path.splitext(os.path.basename(args.group_photo))[0]
+    before = set(bpy.data.objects)
+    res = bpy.ops.import_scene.densebody_photo(filepath=os.path.abspath(args.group_photo), all_people=True)
+    new = [o for o in bpy.data.objects if o not in before]
+    people = sorted((o for o in new if o.type == "ARMATURE"), key=lambda o: o.name)
+    names = [o.name for o in people]
+    summary["all_people"] = names
+    check("all people imported", res == {"FINISHED"} and names == [f"{gname}_person{i}" for i in range(len(names))] and len(names) >= 2, f"{res} {names}")
+    check("all people selected", all(o.select_get() for o in people) and bpy.context.view_layer.objects.active in people)
+    check("each person keeps their own .glb", all(os.path.isfile(o.get("densebody_glb", "")) for o in people), str([o.get("densebody_glb") for o in people]))
+    dg = bpy.context.evaluated_depsgraph_get()
+    lows, heights = [], []
+    for arm in people:
+        body = bpy.data.objects.get(f"{arm.name}_body")
+        skinned = body is not None and any(md.type == "ARMATURE" and md.object == arm for md in body.modifiers)
+        check(f"{arm.name}: its own skinned mesh", skinned, str(body))
+        if not skinned:
+            continue
+        ev = body.evaluated_get(dg)
+        me = ev.to_mesh()
+        zs = [(ev.matrix_world @ v.co).z for v in me.vertices]
+        ev.to_mesh_clear()
+        lows.append(min(zs))
+        heights.append(max(zs) - min(zs))
+    if lows:
+        spread = max(lows) - min(lows)
+        summary["all_people_floor_spread_cm"] = spread * 100
+        summary["all_people_heights_m"] = heights
+        check("all people stand on one floor", spread < 0.03, f"lowest points {lows}")
+        check("all people are of people's heights", all(1.0 <= h <= 2.3 for h in heights), str(heights))
+    for o in new:
+        if o.name in bpy.data.objects:
+            bpy.data.objects.remove(o, do_unlink=True)
 
 # 3. An error from the binary reaches the user.
 bad = os.path.join(args.workdir, "not_a_photo.jpg")

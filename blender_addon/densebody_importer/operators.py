@@ -92,6 +92,41 @@ def import_glb(context, path, name):
     return arm, new
 
 
+def import_scene_glb(context, path, name, person_glbs):
+    """Imports a densebody scene (every person of a photo, placed as in it); names
+    each armature `<name>_person<N>` and its mesh `<name>_person<N>_body`, keeps
+    each person's own .glb for Animate from BVH, and selects them all."""
+    before = set(bpy.data.objects)
+    bpy.ops.import_scene.gltf(filepath=path)
+    new = [o for o in bpy.data.objects if o not in before]
+    arms = []
+    for o in new:
+        if o.type != "ARMATURE" or not o.name.startswith("person"):
+            continue
+        index = o.name[len("person"):].split(".")[0]
+        if not index.isdigit():
+            continue
+        i = int(index)
+        label = f"{name}_person{i}"
+        o.name = label
+        o.data.name = label
+        if i < len(person_glbs):
+            o["densebody_glb"] = person_glbs[i]
+        for child in o.children:
+            if child.type == "MESH":
+                child.name = f"{label}_body"
+        arms.append((i, o))
+    if not arms:
+        raise RuntimeError(f"{path}: no person in the imported scene")
+    for o in context.view_layer.objects:
+        o.select_set(False)
+    arms.sort(key=lambda a: a[0])
+    for _, arm in arms:
+        arm.select_set(True)
+    context.view_layer.objects.active = arms[0][1]
+    return [a for _, a in arms], new
+
+
 class _JobRunner:
     """Runs a list of (job args, label, on_done) one after the other: modal with a
     timer in the UI (the UI stays responsive), plain waiting when Blender runs in
@@ -185,6 +220,12 @@ class IMPORT_SCENE_OT_densebody_photo(_JobRunner, bpy.types.Operator, ImportHelp
     rest_pose: EnumProperty(name="Rest pose", items=REST_POSES, default="a")
     shape_keys: BoolProperty(name="Shape keys", description="Add the body shape directions as shape keys", default=False)
     texture: BoolProperty(name="Texture", description="Project the photo onto the body as its texture", default=False)
+    all_people: BoolProperty(
+        name="All people",
+        description="Import every person in the photo (not only the largest), standing together "
+        "on one floor at their places and sizes in the photo",
+        default=False,
+    )
 
     def execute(self, context):
         try:
@@ -205,9 +246,18 @@ class IMPORT_SCENE_OT_densebody_photo(_JobRunner, bpy.types.Operator, ImportHelp
                 args.append("--shape-keys")
             if self.texture:
                 args.append("--texture")
+            if self.all_people:
+                args += ["--people", "all", "--scene"]
 
-            def done(ctx, _job, glb=glb, name=name):
-                import_glb(ctx, glb, name)
+            def done(ctx, _job, glb=glb, name=name, all_people=self.all_people):
+                if not all_people:
+                    import_glb(ctx, glb, name)
+                    return
+                base = os.path.splitext(glb)[0]
+                people = []
+                while os.path.isfile(f"{base}.person{len(people)}.glb"):
+                    people.append(f"{base}.person{len(people)}.glb")
+                import_scene_glb(ctx, f"{base}.scene.glb", name, people)
 
             specs.append((args, os.path.basename(photo), done))
         if not specs:

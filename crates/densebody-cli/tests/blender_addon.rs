@@ -70,6 +70,7 @@ fn blender_addon_imports_a_photo() {
         }
         None => write(&d.path().join("person.jpg"), &jpeg_bytes(&figure(300, 500))),
     };
+    let group = near_and_far(&d.path().join("group.png"));
     let home = d.path().join("home");
     std::fs::create_dir_all(&home).unwrap();
     let mut cmd = Command::new(&py);
@@ -80,6 +81,8 @@ fn blender_addon_imports_a_photo() {
             "--photo",
             s(&photo),
             "--expect-bundled",
+            "--group-photo",
+            s(&group),
             "--workdir",
             s(d.path()),
         ])
@@ -109,6 +112,7 @@ fn blender_addon_imports_a_photo() {
     let v: serde_json::Value =
         serde_json::from_str(stdout.trim_start_matches(|c| c != '{')).unwrap();
     assert!(v["failures"].as_array().unwrap().is_empty(), "{v}");
+    assert_eq!(v["all_people"], serde_json::json!(["group_person0", "group_person1"]), "{v}");
     assert!(
         v["shape_keys"].as_u64().unwrap() > 1 && v["vertex_groups"].as_u64().unwrap() > 10,
         "{v}"

@@ -12,28 +12,6 @@ fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-/// The example photo twice on one backdrop: full size on the left, at 0.6 its
-/// size on the right with its feet higher up (further away on the same floor).
-fn near_and_far(dir: &Path) -> PathBuf {
-    let one = image::open(root().join("examples/person.png"))
-        .unwrap()
-        .to_rgb8();
-    let (w, h) = one.dimensions();
-    let backdrop = *one.get_pixel(2, 2);
-    let mut group = image::RgbImage::from_pixel(2 * w, h + 48, backdrop);
-    image::imageops::replace(&mut group, &one, 0, 48);
-    let far = image::imageops::resize(
-        &one,
-        w * 3 / 5,
-        h * 3 / 5,
-        image::imageops::FilterType::Triangle,
-    );
-    image::imageops::replace(&mut group, &far, i64::from(w) + 100, 60);
-    let p = dir.join("group.png");
-    group.save(&p).unwrap();
-    p
-}
-
 fn tool(path: PathBuf, what: &str) -> Option<PathBuf> {
     if path.exists() {
         return Some(path);
@@ -67,7 +45,7 @@ fn report(python: &Path, script: &str, args: &[&Path]) -> serde_json::Value {
 #[test]
 fn people_all_with_scene_puts_everyone_on_one_floor() {
     let d = tempfile::tempdir().unwrap();
-    let photo = near_and_far(d.path());
+    let photo = near_and_far(&d.path().join("group.png"));
     let out = d.path().join("out");
     let r = run(&[
         "reconstruct",

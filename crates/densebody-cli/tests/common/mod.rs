@@ -251,3 +251,26 @@ pub fn photo_folder(dir: &Path, good: usize) -> (Vec<String>, Vec<String>) {
     write(&dir.join("notes.txt"), b"ignored: not an image extension");
     (goods, badn)
 }
+
+/// The example photo twice on one backdrop: full size on the left, at 0.6 its
+/// size on the right with its feet higher up (further away on the same floor).
+pub fn near_and_far(p: &Path) -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let one = image::open(root.join("examples/person.png"))
+        .unwrap()
+        .to_rgb8();
+    let (w, h) = one.dimensions();
+    let backdrop = *one.get_pixel(2, 2);
+    let mut group = image::RgbImage::from_pixel(2 * w, h + 48, backdrop);
+    image::imageops::replace(&mut group, &one, 0, 48);
+    let far = image::imageops::resize(
+        &one,
+        w * 3 / 5,
+        h * 3 / 5,
+        image::imageops::FilterType::Triangle,
+    );
+    image::imageops::replace(&mut group, &far, i64::from(w) + 100, 60);
+    group.save(p).unwrap();
+    p.to_path_buf()
+}
+
