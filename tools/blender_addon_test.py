@@ -156,19 +156,19 @@ if args.group_photo:
     gname = os.path.splitext(os.path.basename(args.group_photo))[0]
     before = set(bpy.data.objects)
     res = bpy.ops.import_scene.densebody_photo(filepath=os.path.abspath(args.group_photo), all_people=True)
-    new = [o for o in bpy.data.objects if o not in before]
-    people = sorted((o for o in new if o.type == "ARMATURE"), key=lambda o: o.name)
-    names = [o.name for o in people]
-    summary["all_people"] = names
-    check("all people imported", res == {"FINISHED"} and names == [f"{gname}_person{i}" for i in range(len(names))] and len(names) >= 2, f"{res} {names}")
-    check("all people selected", all(o.select_get() for o in people) and bpy.context.view_layer.objects.active in people)
-    check("each person keeps their own .glb", all(os.path.isfile(o.get("densebody_glb", "")) for o in people), str([o.get("densebody_glb") for o in people]))
+    group_new = [o for o in bpy.data.objects if o not in before]
+    group = sorted((o for o in group_new if o.type == "ARMATURE"), key=lambda o: o.name)
+    group_names = [o.name for o in group]
+    summary["all_people"] = group_names
+    check("all people imported", res == {"FINISHED"} and group_names == [f"{gname}_person{i}" for i in range(len(group_names))] and len(group_names) >= 2, f"{res} {group_names}")
+    check("all people selected", all(o.select_get() for o in group) and bpy.context.view_layer.objects.active in group)
+    check("each person keeps their own .glb", all(os.path.isfile(o.get("densebody_glb", "")) for o in group), str([o.get("densebody_glb") for o in group]))
     dg = bpy.context.evaluated_depsgraph_get()
     lows, heights = [], []
-    for arm in people:
-        body = bpy.data.objects.get(f"{arm.name}_body")
-        skinned = body is not None and any(md.type == "ARMATURE" and md.object == arm for md in body.modifiers)
-        check(f"{arm.name}: its own skinned mesh", skinned, str(body))
+    for person in group:
+        body = bpy.data.objects.get(f"{person.name}_body")
+        skinned = body is not None and any(md.type == "ARMATURE" and md.object == person for md in body.modifiers)
+        check(f"{person.name}: its own skinned mesh", skinned, str(body))
         if not skinned:
             continue
         ev = body.evaluated_get(dg)
@@ -183,9 +183,9 @@ if args.group_photo:
         summary["all_people_heights_m"] = heights
         check("all people stand on one floor", spread < 0.03, f"lowest points {lows}")
         check("all people are of people's heights", all(1.0 <= h <= 2.3 for h in heights), str(heights))
-    for o in new:
-        if o.name in bpy.data.objects:
-            bpy.data.objects.remove(o, do_unlink=True)
+    for n in [o.name for o in group_new]:
+        if n in bpy.data.objects:
+            bpy.data.objects.remove(bpy.data.objects[n], do_unlink=True)
 
 # 3. An error from the binary reaches the user.
 bad = os.path.join(args.workdir, "not_a_photo.jpg")
