@@ -112,7 +112,15 @@ fn blender_addon_imports_a_photo() {
     let v: serde_json::Value =
         serde_json::from_str(stdout.trim_start_matches(|c| c != '{')).unwrap();
     assert!(v["failures"].as_array().unwrap().is_empty(), "{v}");
-    assert_eq!(v["all_people"], serde_json::json!(["group_person0", "group_person1"]), "{v}");
+    assert_eq!(
+        v["all_people"],
+        serde_json::json!(["group_person0", "group_person1"]),
+        "{v}"
+    );
+    eprintln!(
+        "All people: lowest points within {} cm, heights {} m",
+        v["all_people_floor_spread_cm"], v["all_people_heights_m"]
+    );
     assert!(
         v["shape_keys"].as_u64().unwrap() > 1 && v["vertex_groups"].as_u64().unwrap() > 10,
         "{v}"

@@ -141,13 +141,25 @@ fn all_people_writes_one_avatar_per_person() {
     assert_eq!(rec["person"]["joints_seen"].as_object().unwrap().len(), 24);
     assert_eq!(
         two["scene"],
-        serde_json::json!([s(&out.join("two.scene.glb")), s(&out.join("two.scene.usda"))]),
+        serde_json::json!([
+            s(&out.join("two.scene.glb")),
+            s(&out.join("two.scene.usda"))
+        ]),
         "{two}"
     );
     // --resume finds both people's files complete, also through the deprecated
     // --all-people, and also under the names --all-people used to write.
     let resumed = |flags: &[&str]| {
-        let mut args = vec!["batch", s(&inp), "-o", s(&out), "--format", "glb,json", "--resume", "--json"];
+        let mut args = vec![
+            "batch",
+            s(&inp),
+            "-o",
+            s(&out),
+            "--format",
+            "glb,json",
+            "--resume",
+            "--json",
+        ];
         args.extend_from_slice(flags);
         let r = run(&args);
         r.expect(4, &[]);
@@ -156,7 +168,10 @@ fn all_people_writes_one_avatar_per_person() {
     };
     assert_eq!(resumed(&["--people", "all"]), 1);
     assert_eq!(resumed(&["--all-people"]), 1);
-    for (new, old) in [("two.person0.glb", "two.p0.glb"), ("two.person0.json", "two.p0.json")] {
+    for (new, old) in [
+        ("two.person0.glb", "two.p0.glb"),
+        ("two.person0.json", "two.p0.json"),
+    ] {
         std::fs::rename(out.join(new), out.join(old)).unwrap();
     }
     assert_eq!(resumed(&["--people", "all"]), 1);

@@ -21,7 +21,10 @@ fn tool(path: PathBuf, what: &str) -> Option<PathBuf> {
         "CI=true but {what} is missing ({}): run tools/setup-validators.sh",
         path.display()
     );
-    eprintln!("skipping {what}: {} not installed (tools/setup-validators.sh)", path.display());
+    eprintln!(
+        "skipping {what}: {} not installed (tools/setup-validators.sh)",
+        path.display()
+    );
     None
 }
 
@@ -36,9 +39,18 @@ fn report(python: &Path, script: &str, args: &[&Path]) -> serde_json::Value {
     let line = out
         .lines()
         .find_map(|l| l.strip_prefix("DENSEBODY_REPORT "))
-        .unwrap_or_else(|| panic!("{script} printed no report:\n{out}\n{}", String::from_utf8_lossy(&o.stderr)));
+        .unwrap_or_else(|| {
+            panic!(
+                "{script} printed no report:\n{out}\n{}",
+                String::from_utf8_lossy(&o.stderr)
+            )
+        });
     let v: serde_json::Value = serde_json::from_str(line).unwrap();
-    assert!(o.status.success() && v["ok"] == true, "{script} on {:?}: {v}", args[0]);
+    assert!(
+        o.status.success() && v["ok"] == true,
+        "{script} on {:?}: {v}",
+        args[0]
+    );
     v
 }
 
@@ -90,7 +102,8 @@ fn people_all_with_scene_puts_everyone_on_one_floor() {
 
     // The scene's record: the far person stands further away, both on the floor.
     let scene_glb = out.join("team.scene.glb");
-    let glb = densebody_export::glb::parse_glb(&std::fs::read(&scene_glb).unwrap(), "scene").unwrap();
+    let glb =
+        densebody_export::glb::parse_glb(&std::fs::read(&scene_glb).unwrap(), "scene").unwrap();
     let scene = &glb.doc.scenes[0];
     let extras: serde_json::Value =
         serde_json::from_str(scene.extras.as_ref().unwrap().get()).unwrap();
@@ -120,7 +133,16 @@ fn people_all_with_scene_puts_everyone_on_one_floor() {
         .iter()
         .map(|n| glb.doc.nodes[n.value()].name.as_deref().unwrap_or(""))
         .collect();
-    assert_eq!(names, ["person0", "person0_body", "person1", "person1_body", "camera"]);
+    assert_eq!(
+        names,
+        [
+            "person0",
+            "person0_body",
+            "person1",
+            "person1_body",
+            "camera"
+        ]
+    );
     let preview = image::open(out.join("team.png")).unwrap();
     assert_eq!(
         (preview.width(), preview.height()),
@@ -163,16 +185,48 @@ fn people_all_and_scene_refuse_what_they_cannot_do() {
     let photo = root().join("examples/person.png");
     run(&["reconstruct", s(&photo), "-o", s(&out), "--scene"])
         .expect(2, &["--scene needs --people all"]);
-    run(&["reconstruct", s(&photo), "-o", s(&out), "--people", "everyone"])
-        .expect(2, &["expected largest, all"]);
-    run(&["reconstruct", s(&photo), "-o", s(&out), "--people", "all", "--no-pose-model"])
-        .expect(2, &["needs the pose model"]);
-    run(&["reconstruct", s(&photo), "-o", s(&out), "--people", "all", "--person", "1"])
-        .expect(2, &["--person"]);
+    run(&[
+        "reconstruct",
+        s(&photo),
+        "-o",
+        s(&out),
+        "--people",
+        "everyone",
+    ])
+    .expect(2, &["expected largest, all"]);
+    run(&[
+        "reconstruct",
+        s(&photo),
+        "-o",
+        s(&out),
+        "--people",
+        "all",
+        "--no-pose-model",
+    ])
+    .expect(2, &["needs the pose model"]);
+    run(&[
+        "reconstruct",
+        s(&photo),
+        "-o",
+        s(&out),
+        "--people",
+        "all",
+        "--person",
+        "1",
+    ])
+    .expect(2, &["--person"]);
     // Nobody in the photo: no file at all, no temp left.
     let wall = root().join("crates/densebody-pose/tests/data/brick.png");
-    run(&["reconstruct", s(&wall), "-o", s(&out), "--people", "all", "--scene"])
-        .expect(3, &["no person found in", "brick.png"]);
+    run(&[
+        "reconstruct",
+        s(&wall),
+        "-o",
+        s(&out),
+        "--people",
+        "all",
+        "--scene",
+    ])
+    .expect(3, &["no person found in", "brick.png"]);
     assert_eq!(std::fs::read_dir(d.path()).unwrap().count(), 0);
     // --people N is --person N.
     run(&["reconstruct", s(&photo), "-o", s(&out), "--people", "3"])

@@ -34,9 +34,7 @@ impl Placement {
         let m = Matrix3::from_fn(|i, j| self.rotation[i][j]);
         let t = Vector3::from(self.translation);
         let orthonormal = (m.transpose() * m - Matrix3::identity()).abs().max() < 1e-4;
-        if !m.iter().chain(t.iter()).all(|v| v.is_finite())
-            || !orthonormal
-            || m.determinant() < 0.0
+        if !m.iter().chain(t.iter()).all(|v| v.is_finite()) || !orthonormal || m.determinant() < 0.0
         {
             return Err(ExportError::Param(format!(
                 "scene: the placement of {what} is not a finite rigid motion"

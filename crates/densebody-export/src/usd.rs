@@ -99,7 +99,14 @@ pub fn usda_text(
 ) -> Result<(String, Prepared)> {
     let root = usd_identifier(&opts.name);
     let mut s = stage_header(avatar.model, &root, "densebody avatar");
-    let p = write_skel_root(&mut s, avatar, opts, &format!("/{root}"), None, texture_file)?;
+    let p = write_skel_root(
+        &mut s,
+        avatar,
+        opts,
+        &format!("/{root}"),
+        None,
+        texture_file,
+    )?;
     Ok((s, p))
 }
 

@@ -6,7 +6,9 @@
 mod common;
 use common::*;
 use densebody_export::scene::{write_scene_glb, write_scene_usda};
-use densebody_export::{Avatar, ExportOptions, Placement, Prepared, RigPreset, Scene, SceneAvatar, SceneCamera};
+use densebody_export::{
+    Avatar, ExportOptions, Placement, Prepared, RigPreset, Scene, SceneAvatar, SceneCamera,
+};
 use std::path::Path;
 use std::process::Command;
 
@@ -19,12 +21,17 @@ fn turn_y(deg: f64, t: [f64; 3]) -> Placement {
 }
 
 fn gradient() -> image::RgbImage {
-    image::RgbImage::from_fn(64, 64, |x, y| image::Rgb([(4 * x) as u8, (4 * y) as u8, 128]))
+    image::RgbImage::from_fn(64, 64, |x, y| {
+        image::Rgb([(4 * x) as u8, (4 * y) as u8, 128])
+    })
 }
 
 /// Two textured, shape-keyed, 8-influence avatars in `turns` (degrees about
 /// up), lifted so that each one's lowest skinned point is at y = `floors[i]`.
-fn scene<'a>(m: &'a densebody_body::BodyModel, floors: [f64; 2]) -> (Scene<'a>, Vec<[f32; 3]>, [f64; 2]) {
+fn scene<'a>(
+    m: &'a densebody_body::BodyModel,
+    floors: [f64; 2],
+) -> (Scene<'a>, Vec<[f32; 3]>, [f64; 2]) {
     let rig = RigPreset::Full.resolve(m).unwrap();
     let avatar = Avatar::new(m, rig, &[0.4, -0.2], test_pose(m, rig)).unwrap();
     let opts = |name: &str| ExportOptions {
@@ -38,7 +45,10 @@ fn scene<'a>(m: &'a densebody_body::BodyModel, floors: [f64; 2]) -> (Scene<'a>, 
     let skinned = p.skinned(&p.pose_world, &[]);
     let mut avatars = Vec::new();
     let mut heights = [0.0; 2];
-    for (i, (turn, x, z)) in [(15.0, -0.6, 0.0), (-40.0, 0.8, -2.5)].into_iter().enumerate() {
+    for (i, (turn, x, z)) in [(15.0, -0.6, 0.0), (-40.0, 0.8, -2.5)]
+        .into_iter()
+        .enumerate()
+    {
         let mut place = turn_y(turn, [x, 0.0, z]);
         let ys: Vec<f64> = skinned
             .iter()
@@ -89,7 +99,12 @@ fn blender_scene(py: &Path, file: &Path, heights: [f64; 2]) -> (bool, serde_json
     let line = stdout
         .lines()
         .find_map(|l| l.strip_prefix("DENSEBODY_REPORT "))
-        .unwrap_or_else(|| panic!("no report: {stdout}\n{}", String::from_utf8_lossy(&out.stderr)));
+        .unwrap_or_else(|| {
+            panic!(
+                "no report: {stdout}\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            )
+        });
     (out.status.success(), serde_json::from_str(line).unwrap())
 }
 
@@ -107,7 +122,10 @@ fn scenes_validate_and_skin_every_person() {
     let usda = dir.path().join("group.scene.usda");
     write_scene_usda(&s, &usda).unwrap();
     for i in 0..2 {
-        assert!(dir.path().join(format!("group.scene_person{i}_texture.png")).is_file());
+        assert!(dir
+            .path()
+            .join(format!("group.scene_person{i}_texture.png"))
+            .is_file());
     }
     if let Some(py) = usd_python() {
         // UsdSkel skins in skeleton space: both people are the same posed body.

@@ -41,7 +41,12 @@ impl Pinhole {
 
     /// The unit ray through photo pixel `(u, v)`.
     fn ray(&self, u: f64, v: f64) -> Vector3<f64> {
-        Vector3::new((u - self.cx) / self.focal_px, (v - self.cy) / self.focal_px, 1.0).normalize()
+        Vector3::new(
+            (u - self.cx) / self.focal_px,
+            (v - self.cy) / self.focal_px,
+            1.0,
+        )
+        .normalize()
     }
 }
 
@@ -124,7 +129,11 @@ fn camera_pose(cam: &Pinhole, p: &FittedPerson) -> Result<(Matrix3<f64>, Vector3
     let t = fit.translation.map(f64::from);
     let (u, v) = p.crop.norm_to_image(t[0], t[1]);
     let z = depth + t[2] / s;
-    let origin = Vector3::new((u - cam.cx) * z / cam.focal_px, (v - cam.cy) * z / cam.focal_px, z);
+    let origin = Vector3::new(
+        (u - cam.cx) * z / cam.focal_px,
+        (v - cam.cy) * z / cam.focal_px,
+        z,
+    );
     // The crop shows the body as seen along its ray; the fit read it as seen
     // along the optical axis.
     let to_ray = Rotation3::rotation_between(&Vector3::z(), &cam.ray(u, v))
@@ -153,9 +162,7 @@ pub fn place_people(cam: &Pinhole, people: &[FittedPerson]) -> Result<ScenePlan>
         .collect::<Result<Vec<_>>>()?;
     // Camera y is down: an upright body's +Y is camera -y.
     let mean_up: Vector3<f64> = poses.iter().map(|(r, _, _)| r * Vector3::y()).sum();
-    let body_up = mean_up
-        .try_normalize(1e-9)
-        .unwrap_or(-Vector3::y());
+    let body_up = mean_up.try_normalize(1e-9).unwrap_or(-Vector3::y());
     let feet = |up: &Vector3<f64>| -> Vec<Vector3<f64>> {
         people
             .iter()
@@ -182,8 +189,8 @@ pub fn place_people(cam: &Pinhole, people: &[FittedPerson]) -> Result<ScenePlan>
         let along = up.dot(&ray);
         let lambda = floor / along;
         let ratio = lambda / foot.norm();
-        let along_ray = along.abs() > 1e-3
-            && (1.0 / RAY_SNAP_MAX_RATIO..=RAY_SNAP_MAX_RATIO).contains(&ratio);
+        let along_ray =
+            along.abs() > 1e-3 && (1.0 / RAY_SNAP_MAX_RATIO..=RAY_SNAP_MAX_RATIO).contains(&ratio);
         let shift = if along_ray {
             ray * lambda - foot
         } else {
@@ -196,7 +203,9 @@ pub fn place_people(cam: &Pinhole, people: &[FittedPerson]) -> Result<ScenePlan>
             .vertices_model
             .iter()
             .map(|v| up.dot(&(r * Vector3::new(f64::from(v[0]), f64::from(v[1]), f64::from(v[2])))))
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), y| (lo.min(y), hi.max(y)));
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), y| {
+                (lo.min(y), hi.max(y))
+            });
         places.push(PersonPlace {
             placement: Placement {
                 rotation: [[0.0; 3]; 3],
@@ -248,7 +257,11 @@ fn feet_plane(feet: &[Vector3<f64>], up: &Vector3<f64>) -> Option<Vector3<f64>> 
     }
     let n = feet.len() as f64;
     let c: Vector3<f64> = feet.iter().sum::<Vector3<f64>>() / n;
-    let cov: Matrix3<f64> = feet.iter().map(|p| (p - c) * (p - c).transpose()).sum::<Matrix3<f64>>() / n;
+    let cov: Matrix3<f64> = feet
+        .iter()
+        .map(|p| (p - c) * (p - c).transpose())
+        .sum::<Matrix3<f64>>()
+        / n;
     let eig = SymmetricEigen::new(cov);
     let mut order = [0, 1, 2];
     order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));

@@ -14,8 +14,7 @@ use crate::preview::{self, group::GroupMember, Mark};
 use crate::scene::{self, FittedPerson, Pinhole};
 use crate::staging::Staged;
 use crate::{
-    export, Outcome, OutputFile, PersonChoice, Pipeline, PipelineError, ReconstructOptions,
-    Result,
+    export, Outcome, OutputFile, PersonChoice, Pipeline, PipelineError, ReconstructOptions, Result,
 };
 
 impl Pipeline {
@@ -95,11 +94,8 @@ impl Pipeline {
             if index == 0 {
                 info.fit_residual_mm = Some(o.fit_residual_mm);
             }
-            info.warnings.extend(
-                o.warnings
-                    .iter()
-                    .map(|w| format!("person {index}: {w}")),
-            );
+            info.warnings
+                .extend(o.warnings.iter().map(|w| format!("person {index}: {w}")));
             info.people.push(PersonReport {
                 index,
                 person_box: people[index].1,
@@ -327,11 +323,21 @@ mod tests {
         assert_eq!(items[0].outputs[0], PathBuf::from("out/a/b.person0.glb"));
         let base = person0_to_base(&items[0].outputs[1]);
         assert_eq!(base, PathBuf::from("out/a/b.json"));
-        assert_eq!(person_output(&base, 2), PathBuf::from("out/a/b.person2.json"));
-        let files = [OutputFile::new(&items[0].outputs[1], Path::new("t/.b.person0.tmp-1/b.person0.json")).unwrap()];
+        assert_eq!(
+            person_output(&base, 2),
+            PathBuf::from("out/a/b.person2.json")
+        );
+        let files = [OutputFile::new(
+            &items[0].outputs[1],
+            Path::new("t/.b.person0.tmp-1/b.person0.json"),
+        )
+        .unwrap()];
         let scene = scene_outputs(&files).unwrap();
         assert_eq!(scene[0].name, PathBuf::from("out/a/b.scene.glb"));
-        assert_eq!(scene[1].write_to, PathBuf::from("t/.b.person0.tmp-1/b.scene.usda"));
+        assert_eq!(
+            scene[1].write_to,
+            PathBuf::from("t/.b.person0.tmp-1/b.scene.usda")
+        );
         assert!(scene_outputs(&[]).is_err());
     }
 

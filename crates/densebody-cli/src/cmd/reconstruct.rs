@@ -58,7 +58,8 @@ pub struct Args {
 
 /// Parses `--people` (largest, all or an index).
 pub fn parse_people(s: &str) -> Result<People, String> {
-    s.parse().map_err(|e: densebody_pipeline::PipelineError| e.to_string())
+    s.parse()
+        .map_err(|e: densebody_pipeline::PipelineError| e.to_string())
 }
 
 /// Parses `X,Y,W,H` (photo pixels, W and H > 0).
@@ -179,7 +180,9 @@ fn run_all(
     progress: impl Fn(f32, &str),
 ) -> anyhow::Result<()> {
     if !pipeline.has_pose_model() {
-        return Err(usage("--people all needs the pose model (drop --no-pose-model)"));
+        return Err(usage(
+            "--people all needs the pose model (drop --no-pose-model)",
+        ));
     }
     let group = GroupOutputs {
         scene: args.scene,

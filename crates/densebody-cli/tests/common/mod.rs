@@ -273,4 +273,3 @@ pub fn near_and_far(p: &Path) -> PathBuf {
     group.save(p).unwrap();
     p.to_path_buf()
 }
-

@@ -46,7 +46,13 @@ fn gltf_scene_places_each_person_by_their_node() {
         .collect();
     assert_eq!(
         names,
-        ["person0", "person0_body", "person1", "person1_body", "camera"]
+        [
+            "person0",
+            "person0_body",
+            "person1",
+            "person1_body",
+            "camera"
+        ]
     );
     assert_eq!(root.skins.len(), 2);
     assert_eq!(root.meshes.len(), 2);
@@ -59,10 +65,23 @@ fn gltf_scene_places_each_person_by_their_node() {
         let t = root.nodes[person].translation.unwrap();
         assert_eq!(t, scene.avatars[i].placement.translation.map(|v| v as f32));
     }
-    let j0 = root.skins[0].joints.iter().map(|j| j.value()).max().unwrap();
-    let j1 = root.skins[1].joints.iter().map(|j| j.value()).min().unwrap();
+    let j0 = root.skins[0]
+        .joints
+        .iter()
+        .map(|j| j.value())
+        .max()
+        .unwrap();
+    let j1 = root.skins[1]
+        .joints
+        .iter()
+        .map(|j| j.value())
+        .min()
+        .unwrap();
     assert!(j0 < j1, "the two skeletons share no node");
-    let q = root.nodes[root.scenes[0].nodes[2].value()].rotation.unwrap().0;
+    let q = root.nodes[root.scenes[0].nodes[2].value()]
+        .rotation
+        .unwrap()
+        .0;
     // 30 degrees about +Y: (0, sin 15, 0, cos 15).
     assert!((q[1] - 15f32.to_radians().sin()).abs() < 1e-6, "{q:?}");
     assert_eq!(root.cameras.len(), 1);

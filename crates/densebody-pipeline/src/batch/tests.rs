@@ -366,7 +366,10 @@ fn resume_counts_outputs_written_under_the_earlier_person_names() {
     let item = BatchItem {
         input: d.path().join("a.jpg"),
         rel: "a.jpg".into(),
-        outputs: vec![d.path().join("a.person0.glb"), d.path().join("a.person0.json")],
+        outputs: vec![
+            d.path().join("a.person0.glb"),
+            d.path().join("a.person0.json"),
+        ],
     };
     assert!(!is_complete(&item));
     std::fs::write(d.path().join("a.p0.glb"), "old").unwrap();

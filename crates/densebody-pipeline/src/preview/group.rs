@@ -9,8 +9,8 @@ use densebody_photo::CropBox;
 use image::{Rgb, RgbImage};
 
 use super::{
-    draw_disc, draw_line, draw_outline, draw_skeleton, silhouette, Mark, LANDMARK,
-    LANDMARK_BONES, LANDMARK_UNSEEN, MAX_SIDE,
+    draw_disc, draw_line, draw_outline, draw_skeleton, silhouette, Mark, LANDMARK, LANDMARK_BONES,
+    LANDMARK_UNSEEN, MAX_SIDE,
 };
 use crate::error::{PipelineError, Result};
 
@@ -75,7 +75,11 @@ fn draw_number(img: &mut RgbImage, n: usize, x: i64, y: i64, cell: i64) {
 
 /// The group preview: the photo (at most `MAX_SIDE` pixels on its longer side)
 /// with every member drawn and labelled above their head.
-pub fn draw_group_preview(photo: &RgbImage, faces: &[[u32; 3]], members: &[GroupMember]) -> RgbImage {
+pub fn draw_group_preview(
+    photo: &RgbImage,
+    faces: &[[u32; 3]],
+    members: &[GroupMember],
+) -> RgbImage {
     let (w, h) = photo.dimensions();
     let scale = (f64::from(MAX_SIDE) / f64::from(w.max(h))).min(1.0);
     let mut img = if scale < 1.0 {
@@ -112,23 +116,41 @@ pub fn draw_group_preview(photo: &RgbImage, faces: &[[u32; 3]], members: &[Group
         // The label over the body's top, centred on it, kept inside the photo.
         let xs = projected.iter().map(|p| p.0).filter(|v| v.is_finite());
         let (x_lo, x_hi) = xs.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
-        let top = projected.iter().map(|p| p.1).filter(|v| v.is_finite()).fold(f64::MAX, f64::min);
+        let top = projected
+            .iter()
+            .map(|p| p.1)
+            .filter(|v| v.is_finite())
+            .fold(f64::MAX, f64::min);
         if x_lo <= x_hi {
             let width = (4 * m.index.to_string().len() as i64 + 1) * cell;
             let x = ((x_lo + x_hi) / 2.0) as i64 - width / 2;
             let y = (top as i64 - 8 * cell).max(0);
-            draw_number(&mut img, m.index, x.clamp(0, i64::from(pw) - width), y, cell);
+            draw_number(
+                &mut img,
+                m.index,
+                x.clamp(0, i64::from(pw) - width),
+                y,
+                cell,
+            );
         }
     }
     img
 }
 
 /// Writes the group preview PNG (temp file + rename).
-pub fn write_group_preview(path: &Path, photo: &RgbImage, faces: &[[u32; 3]], members: &[GroupMember]) -> Result<()> {
+pub fn write_group_preview(
+    path: &Path,
+    photo: &RgbImage,
+    faces: &[[u32; 3]],
+    members: &[GroupMember],
+) -> Result<()> {
     let img = draw_group_preview(photo, faces, members);
     let mut bytes = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
-        .map_err(|e| PipelineError::failed(format!("cannot encode preview {}", path.display()), e))?;
+    img.write_to(
+        &mut std::io::Cursor::new(&mut bytes),
+        image::ImageFormat::Png,
+    )
+    .map_err(|e| PipelineError::failed(format!("cannot encode preview {}", path.display()), e))?;
     crate::staging::write_atomic(path, &bytes)
 }
 

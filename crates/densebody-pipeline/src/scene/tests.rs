@@ -40,7 +40,12 @@ struct Truth {
 /// The fit the pipeline would have made of `t` seen by `cam` (camera-from-world
 /// `c`, at `cam_pos`): weak perspective about the body's origin, the rotation
 /// as read along the body's ray.
-fn fit_of(pin: &Pinhole, c: &Matrix3<f64>, cam_pos: &Vector3<f64>, t: &Truth) -> (CropBox, FitResult) {
+fn fit_of(
+    pin: &Pinhole,
+    c: &Matrix3<f64>,
+    cam_pos: &Vector3<f64>,
+    t: &Truth,
+) -> (CropBox, FitResult) {
     let r_cam = c * t.rotation;
     let origin = c * (t.feet - cam_pos);
     let u = pin.focal_px * origin.x / origin.z + pin.cx;
@@ -49,7 +54,9 @@ fn fit_of(pin: &Pinhole, c: &Matrix3<f64>, cam_pos: &Vector3<f64>, t: &Truth) ->
     let side = 1.3 * t.height * px_per_m;
     let crop = CropBox::square(u + 0.1 * side, v - 0.4 * side, side);
     let (nx, ny) = crop.image_to_norm(u, v);
-    let to_ray = Rotation3::rotation_between(&Vector3::z(), &pin.ray(u, v)).unwrap().into_inner();
+    let to_ray = Rotation3::rotation_between(&Vector3::z(), &pin.ray(u, v))
+        .unwrap()
+        .into_inner();
     let r_fit = to_ray.transpose() * r_cam;
     let fit = FitResult {
         scale: (px_per_m / (side / 2.0)) as f32,
@@ -73,14 +80,23 @@ fn fit_of(pin: &Pinhole, c: &Matrix3<f64>, cam_pos: &Vector3<f64>, t: &Truth) ->
 
 fn world(p: &Placement, v: &[f32; 3]) -> Vector3<f64> {
     let r = Matrix3::from_fn(|i, j| p.rotation[i][j]);
-    r * Vector3::new(f64::from(v[0]), f64::from(v[1]), f64::from(v[2])) + Vector3::from(p.translation)
+    r * Vector3::new(f64::from(v[0]), f64::from(v[1]), f64::from(v[2]))
+        + Vector3::from(p.translation)
 }
 
 fn lowest_y(p: &Placement, verts: &[[f32; 3]]) -> f64 {
-    verts.iter().map(|v| world(p, v).y).fold(f64::INFINITY, f64::min)
+    verts
+        .iter()
+        .map(|v| world(p, v).y)
+        .fold(f64::INFINITY, f64::min)
 }
 
-fn plan_of(pitch: f64, cam_height: f64, people: &[Truth], scale_error: &[f32]) -> (ScenePlan, Vec<FitResult>) {
+fn plan_of(
+    pitch: f64,
+    cam_height: f64,
+    people: &[Truth],
+    scale_error: &[f32],
+) -> (ScenePlan, Vec<FitResult>) {
     let pin = Pinhole::nominal(1600, 1000);
     let c = camera(pitch);
     let cam_pos = Vector3::new(0.0, cam_height, 0.0);
@@ -93,7 +109,10 @@ fn plan_of(pitch: f64, cam_height: f64, people: &[Truth], scale_error: &[f32]) -
             (crop, fit)
         })
         .collect();
-    let fitted: Vec<FittedPerson> = fits.iter().map(|(crop, fit)| FittedPerson { crop: *crop, fit }).collect();
+    let fitted: Vec<FittedPerson> = fits
+        .iter()
+        .map(|(crop, fit)| FittedPerson { crop: *crop, fit })
+        .collect();
     let plan = place_people(&pin, &fitted).unwrap();
     (plan, fits.into_iter().map(|(_, f)| f).collect())
 }
@@ -101,8 +120,16 @@ fn plan_of(pitch: f64, cam_height: f64, people: &[Truth], scale_error: &[f32]) -
 #[test]
 fn two_people_keep_their_heights_and_distance_on_one_floor() {
     let people = [
-        Truth { rotation: rot_y(10.0), feet: Vector3::new(-0.8, 0.0, -3.0), height: 1.8 },
-        Truth { rotation: rot_y(-25.0), feet: Vector3::new(1.2, 0.0, -6.5), height: 1.6 },
+        Truth {
+            rotation: rot_y(10.0),
+            feet: Vector3::new(-0.8, 0.0, -3.0),
+            height: 1.8,
+        },
+        Truth {
+            rotation: rot_y(-25.0),
+            feet: Vector3::new(1.2, 0.0, -6.5),
+            height: 1.6,
+        },
     ];
     let (plan, fits) = plan_of(12.0, 1.5, &people, &[]);
     assert_eq!(plan.floor_from, FloorFrom::BodyUp);
@@ -112,14 +139,24 @@ fn two_people_keep_their_heights_and_distance_on_one_floor() {
     assert!(plan.camera_roll_deg.abs() < 1e-3);
     assert!(plan.floor_spread_m < 1e-3);
     for (i, (p, f)) in plan.people.iter().zip(&fits).enumerate() {
-        assert!(lowest_y(&p.placement, &f.vertices_model).abs() < 1e-6, "person {i}");
-        assert!((p.height_m - people[i].height).abs() < 1e-4, "person {i}: {p:?}");
+        assert!(
+            lowest_y(&p.placement, &f.vertices_model).abs() < 1e-6,
+            "person {i}"
+        );
+        assert!(
+            (p.height_m - people[i].height).abs() < 1e-4,
+            "person {i}: {p:?}"
+        );
         assert!(p.floor_shift_m < 1e-3);
     }
     let a = Vector3::from(plan.people[0].placement.translation);
     let b = Vector3::from(plan.people[1].placement.translation);
     let truth = (people[0].feet - people[1].feet).norm();
-    assert!(((a - b).norm() - truth).abs() < 1e-3, "{} vs {truth}", (a - b).norm());
+    assert!(
+        ((a - b).norm() - truth).abs() < 1e-3,
+        "{} vs {truth}",
+        (a - b).norm()
+    );
     // The world faces the camera: person 0 is left of and nearer than person 1.
     assert!(a.x < b.x && a.z > b.z, "{a} {b}");
     // The camera stands 1.5 m over the floor, in front of the group.
@@ -130,25 +167,53 @@ fn two_people_keep_their_heights_and_distance_on_one_floor() {
 #[test]
 fn sizes_that_disagree_are_snapped_onto_the_floor() {
     let people = [
-        Truth { rotation: rot_y(0.0), feet: Vector3::new(-1.0, 0.0, -4.0), height: 1.75 },
-        Truth { rotation: rot_y(0.0), feet: Vector3::new(1.0, 0.0, -4.5), height: 1.7 },
+        Truth {
+            rotation: rot_y(0.0),
+            feet: Vector3::new(-1.0, 0.0, -4.0),
+            height: 1.75,
+        },
+        Truth {
+            rotation: rot_y(0.0),
+            feet: Vector3::new(1.0, 0.0, -4.5),
+            height: 1.7,
+        },
     ];
     // Person 1's fit 10 % larger in the photo than the truth: nearer, so their
     // feet float under the floor until the snap.
     let (plan, fits) = plan_of(5.0, 1.6, &people, &[1.0, 1.1]);
     assert!(plan.floor_spread_m > 0.01, "{plan:?}");
     for (p, f) in plan.people.iter().zip(&fits) {
-        assert!(lowest_y(&p.placement, &f.vertices_model).abs() < 1e-9, "{p:?}");
+        assert!(
+            lowest_y(&p.placement, &f.vertices_model).abs() < 1e-9,
+            "{p:?}"
+        );
     }
-    assert!(plan.people.iter().any(|p| p.floor_shift_m > 0.01 && p.along_ray), "{plan:?}");
+    assert!(
+        plan.people
+            .iter()
+            .any(|p| p.floor_shift_m > 0.01 && p.along_ray),
+        "{plan:?}"
+    );
 }
 
 #[test]
 fn three_people_give_the_floor_plane_even_when_they_lean() {
     let people = [
-        Truth { rotation: rot_x(6.0), feet: Vector3::new(-1.5, 0.0, -3.0), height: 1.8 },
-        Truth { rotation: rot_x(-4.0) * rot_y(30.0), feet: Vector3::new(1.5, 0.0, -3.5), height: 1.65 },
-        Truth { rotation: rot_x(7.0), feet: Vector3::new(0.0, 0.0, -7.0), height: 1.7 },
+        Truth {
+            rotation: rot_x(6.0),
+            feet: Vector3::new(-1.5, 0.0, -3.0),
+            height: 1.8,
+        },
+        Truth {
+            rotation: rot_x(-4.0) * rot_y(30.0),
+            feet: Vector3::new(1.5, 0.0, -3.5),
+            height: 1.65,
+        },
+        Truth {
+            rotation: rot_x(7.0),
+            feet: Vector3::new(0.0, 0.0, -7.0),
+            height: 1.7,
+        },
     ];
     let (plan, fits) = plan_of(8.0, 1.4, &people, &[]);
     assert_eq!(plan.floor_from, FloorFrom::Feet, "{plan:?}");
@@ -164,9 +229,15 @@ fn three_people_give_the_floor_plane_even_when_they_lean() {
 fn unplaceable_fits_are_refused() {
     let pin = Pinhole::nominal(640, 480);
     assert!(place_people(&pin, &[]).is_err());
-    let people = [Truth { rotation: rot_y(0.0), feet: Vector3::new(0.0, 0.0, -3.0), height: 1.7 }];
+    let people = [Truth {
+        rotation: rot_y(0.0),
+        feet: Vector3::new(0.0, 0.0, -3.0),
+        height: 1.7,
+    }];
     let (crop, mut fit) = fit_of(&pin, &camera(0.0), &Vector3::new(0.0, 1.5, 0.0), &people[0]);
     fit.scale = 0.0;
-    let e = place_people(&pin, &[FittedPerson { crop, fit: &fit }]).unwrap_err().to_string();
+    let e = place_people(&pin, &[FittedPerson { crop, fit: &fit }])
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("cannot be placed"), "{e}");
 }
