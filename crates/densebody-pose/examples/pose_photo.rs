@@ -3,7 +3,9 @@
 //!
 //! cargo run --release -p densebody-pose --example pose_photo -- [--whole-image] [--landmarks] photo.jpg [more.jpg ...]
 //! (models from $DENSEBODY_POSE_DIR, else this checkout's assets/pose/;
-//! `--whole-image`: MediaPipe's single detector pass only, no windows)
+//! `--whole-image`: MediaPipe's single detector pass only, no windows;
+//! `--no-movenet`: the default search without MoveNet; `--no-windows`: without
+//! the windows; `--movenet`: also print MoveNet's own six people)
 
 use densebody_pose::{
     DetectOptions, PoseModel, DETECTOR_FILE, LANDMARK_FILE, LANDMARK_NAMES, POSE_DIR_ENV,
@@ -14,10 +16,14 @@ use std::time::Instant;
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut opts = DetectOptions::default();
     let mut print_landmarks = false;
+    let mut print_movenet = false;
     let mut photos = Vec::new();
     for arg in std::env::args().skip(1) {
         match arg.as_str() {
             "--whole-image" => opts = DetectOptions::whole_image(),
+            "--no-movenet" => opts.movenet = false,
+            "--no-windows" => opts.tiles = false,
+            "--movenet" => print_movenet = true,
             "--landmarks" => print_landmarks = true,
             _ => photos.push(arg),
         }
@@ -46,18 +52,30 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let s = model.search(&photo, &opts)?;
         let total_ms = t.elapsed().as_secs_f64() * 1e3;
         println!(
-            "{path}: {}x{}, {} people; detector {} runs {:.0} ms, landmark model {} runs {:.0} ms, total {total_ms:.0} ms",
+            "{path}: {}x{}, {} people; detector {} runs {:.0} ms, MoveNet {} runs {:.0} ms, landmark model {} runs {:.0} ms, total {total_ms:.0} ms",
             photo.width(),
             photo.height(),
             s.people.len(),
             s.detector_runs,
             s.detector_ms,
+            s.movenet_runs,
+            s.movenet_ms,
             s.landmark_runs,
             s.landmark_ms,
         );
+        if print_movenet {
+            for p in model.movenet_people(&photo)?.unwrap_or_default() {
+                let [x0, y0, x1, y1] = p.bbox;
+                let confident = p.keypoints.iter().filter(|k| k.score >= 0.3).count();
+                println!(
+                    "  MoveNet: score {:.3}, box ({x0:.0}, {y0:.0})-({x1:.0}, {y1:.0}), {confident} keypoints >= 0.3",
+                    p.score
+                );
+            }
+        }
         for c in &s.candidates {
             let r = &c.detection.roi;
-            let window = c.window.map_or("whole photo".to_string(), |w| {
+            let window = c.window.map_or(format!("{:?}", c.source), |w| {
                 format!("window ({}, {}, {}x{})", w.x, w.y, w.width, w.height)
             });
             println!(

@@ -15,6 +15,7 @@ mod homography;
 mod landmarks;
 mod mask;
 mod model;
+mod movenet;
 mod multi;
 mod paths;
 mod pose;
@@ -36,11 +37,15 @@ pub use mask::CropMask;
 pub use model::{set_pose_threads, POSE_THREADS_ENV};
 pub use multi::{
     group_regions, mask_overlap, plausible, same_person, same_region, turn_checked, windows,
-    Candidate, DetectOptions, Search, Verdict, Window, MAX_WINDOW_ASPECT, MAX_WINDOW_TALL,
+    Candidate, DetectOptions, Search, Source, Verdict, Window, MAX_WINDOW_ASPECT, MAX_WINDOW_TALL,
     MIN_CROP_EXTENT, SAME_MASK_OVERLAP, SAME_REGION_DISTANCE, SAME_REGION_SCALE,
     SAME_TORSO_DISTANCE, TURN_DISAGREEMENT,
 };
-pub use paths::{DETECTOR_FILE, LANDMARK_FILE, POSE_DIR_ENV};
+pub use movenet::{
+    decode_movenet, movenet_detection, movenet_roi, MovenetHeads, MovenetKeypoint, MovenetPerson,
+    MIN_KEYPOINT_SCORE, MOVENET_GRID, MOVENET_INPUT, MOVENET_KEYPOINTS, MOVENET_PEOPLE,
+};
+pub use paths::{DETECTOR_FILE, LANDMARK_FILE, MOVENET_FILE, POSE_DIR_ENV};
 pub use pose::{PoseModel, MIN_POSE_SCORE};
 pub use roi::{CropTransform, Roi};
 pub use warp::{warp_fixed, Border};

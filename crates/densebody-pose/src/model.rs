@@ -87,12 +87,62 @@ pub(crate) struct Net {
 
 impl Net {
     /// `outputs`: (description, element count) of the tensors `run` returns, in
-    /// that order.
+    /// that order, found by their element counts.
     pub(crate) fn load(
         path: &Path,
         side: usize,
         outputs: &[(&str, usize)],
     ) -> Result<Net, PoseError> {
+        Net::load_picking(path, side, outputs, |sizes, _, (_, count)| {
+            sizes.iter().position(|s| s == count)
+        })
+    }
+
+    /// [`Net::load`] for models with outputs of equal sizes: `outputs` are
+    /// (output name, element count), found by name and checked by count.
+    pub(crate) fn load_named(
+        path: &Path,
+        side: usize,
+        outputs: &[(&str, usize)],
+    ) -> Result<Net, PoseError> {
+        Net::load_picking(path, side, outputs, |sizes, names, (name, count)| {
+            names
+                .iter()
+                .position(|n| n == name)
+                .filter(|&i| sizes[i] == *count)
+        })
+    }
+
+    fn load_picking(
+        path: &Path,
+        side: usize,
+        outputs: &[(&str, usize)],
+        pick: impl Fn(&[usize], &[String], &(&str, usize)) -> Option<usize>,
+    ) -> Result<Net, PoseError> {
+        let graph = Net::compile(path, side)?;
+        let sizes = graph.output_sizes();
+        let names = graph.output_names();
+        let mut picks = Vec::with_capacity(outputs.len());
+        for wanted in outputs {
+            let Some(i) = pick(&sizes, names, wanted) else {
+                let (what, count) = wanted;
+                return Err(PoseError::ModelInterface {
+                    path: path.to_path_buf(),
+                    problem: format!(
+                        "no output of {count} values ({what}); outputs {names:?} have {sizes:?}"
+                    ),
+                });
+            };
+            picks.push(i);
+        }
+        Ok(Net {
+            path: path.to_path_buf(),
+            graph,
+            picks,
+        })
+    }
+
+    fn compile(path: &Path, side: usize) -> Result<Graph, PoseError> {
         match std::fs::metadata(path) {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
                 return Err(PoseError::ModelMissing {
@@ -118,7 +168,7 @@ impl Net {
             path: path.to_path_buf(),
             source,
         })?;
-        let graph = graph::compile(&bytes, &[1, side, side, 3]).map_err(|e| match e {
+        graph::compile(&bytes, &[1, side, side, 3]).map_err(|e| match e {
             graph::CompileError::Invalid(message) => PoseError::ModelInvalid {
                 path: path.to_path_buf(),
                 message,
@@ -127,24 +177,6 @@ impl Net {
                 path: path.to_path_buf(),
                 problem,
             },
-        })?;
-        let sizes = graph.output_sizes();
-        let mut picks = Vec::with_capacity(outputs.len());
-        for (what, count) in outputs {
-            let Some(i) = sizes.iter().position(|s| s == count) else {
-                return Err(PoseError::ModelInterface {
-                    path: path.to_path_buf(),
-                    problem: format!(
-                        "no output of {count} values ({what}); outputs have {sizes:?}"
-                    ),
-                });
-            };
-            picks.push(i);
-        }
-        Ok(Net {
-            path: path.to_path_buf(),
-            graph,
-            picks,
         })
     }
 

@@ -52,6 +52,12 @@ pub struct DetectOptions {
     /// [`TURN_DISAGREEMENT`] apart, keep the higher-scoring one (see
     /// [`turn_checked`]). `false`: MediaPipe's single run.
     pub turn_check: bool,
+    /// Also run the second person detector, MoveNet MultiPose, when it is
+    /// loaded ([`PoseModel::has_movenet`]): its people become candidates after
+    /// the whole photo's and before the windows'.
+    pub movenet: bool,
+    /// A MoveNet person's score must reach this to be a candidate.
+    pub min_movenet_score: f32,
 }
 
 /// Crop orientations further apart than this (radians) are a disagreement
@@ -99,6 +105,8 @@ impl Default for DetectOptions {
             max_landmark_runs: 8,
             max_windows: 12,
             turn_check: true,
+            movenet: true,
+            min_movenet_score: 0.2,
         }
     }
 }
@@ -110,6 +118,7 @@ impl DetectOptions {
         DetectOptions {
             tiles: false,
             turn_check: false,
+            movenet: false,
             ..DetectOptions::default()
         }
     }
@@ -230,6 +239,20 @@ pub enum Verdict {
     Duplicate,
     /// [`DetectOptions::max_landmark_runs`] reached.
     OverBudget,
+    /// A MoveNet person with neither hips nor shoulders to place a crop on
+    /// ([`crate::movenet_roi`]).
+    NoCrop,
+}
+
+/// Which detector run proposed a candidate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    /// BlazePose's detector on the whole photo.
+    Whole,
+    /// BlazePose's detector on a window (or the whole photo's weaker detections).
+    Window,
+    /// MoveNet MultiPose on the whole photo.
+    Movenet,
 }
 
 /// One candidate: a whole-photo detection, or a group of window detections of
@@ -242,6 +265,7 @@ pub struct Candidate {
     /// Windows (the whole photo included) that see it.
     pub support: usize,
     pub verdict: Verdict,
+    pub source: Source,
 }
 
 /// Everything [`PoseModel::search`] did on one photo.
@@ -253,10 +277,15 @@ pub struct Search {
     pub candidates: Vec<Candidate>,
     /// The windows searched besides the whole photo.
     pub windows: Vec<Window>,
+    /// BlazePose detector runs.
     pub detector_runs: usize,
+    /// MoveNet runs (0 or 1).
+    pub movenet_runs: usize,
     pub landmark_runs: usize,
     /// Wall time in the detector stage (cropping, inference, decoding), ms.
     pub detector_ms: f64,
+    /// Wall time in MoveNet (letterbox, inference, decoding), ms.
+    pub movenet_ms: f64,
     /// Wall time in the landmark stage, ms.
     pub landmark_ms: f64,
 }
@@ -514,8 +543,10 @@ impl PoseModel {
             candidates: Vec::new(),
             windows: Vec::new(),
             detector_runs: 0,
+            movenet_runs: 0,
             landmark_runs: 0,
             detector_ms: 0.0,
+            movenet_ms: 0.0,
             landmark_ms: 0.0,
         };
         let t = Instant::now();
@@ -592,7 +623,14 @@ impl PoseModel {
                 window: None,
                 support: 1,
                 verdict,
+                source: Source::Whole,
             });
+        }
+
+        // Stage 1b: MoveNet's people, through the same landmark checks as
+        // window candidates.
+        if opts.movenet && self.has_movenet() {
+            self.movenet_stage(photo, opts, &mut s, &mut kept, &mut checked)?;
         }
 
         if opts.tiles {
@@ -651,6 +689,7 @@ impl PoseModel {
                     window: (*win > 0).then(|| s.windows[*win - 1]),
                     support,
                     verdict,
+                    source: Source::Window,
                 });
             }
         }
@@ -691,6 +730,7 @@ impl PoseModel {
     }
 }
 
+mod movenet_stage;
 #[cfg(test)]
 mod tests;
 

@@ -9,7 +9,9 @@ use crate::landmarks::{
 };
 use crate::mask::CropMask;
 use crate::model::Net;
+use crate::movenet::{decode_movenet, MovenetHeads, MovenetPerson, MOVENET_GRID, MOVENET_INPUT};
 use crate::multi::DetectOptions;
+use crate::paths::MOVENET_FILE;
 use crate::roi::Roi;
 use crate::warp::{to_tensor, warp_fixed, Border};
 use crate::{Person, PoseError, NUM_LANDMARKS};
@@ -25,10 +27,12 @@ pub const MIN_POSE_SCORE: f32 = 0.5;
 const AUX_HIPS: usize = NUM_LANDMARKS;
 const AUX_SCALE: usize = NUM_LANDMARKS + 1;
 
-/// Both models, loaded once; `Send + Sync`, so batch workers can share one.
+/// The models, loaded once; `Send + Sync`, so batch workers can share one.
 pub struct PoseModel {
     detector: Net,
     landmarks: Net,
+    /// The second person detector (MoveNet MultiPose), when its file is there.
+    movenet: Option<Net>,
 }
 
 impl std::fmt::Debug for PoseModel {
@@ -36,13 +40,30 @@ impl std::fmt::Debug for PoseModel {
         f.debug_struct("PoseModel")
             .field("detector", &self.detector.path())
             .field("landmarks", &self.landmarks.path())
+            .field("movenet", &self.movenet.as_ref().map(Net::path))
             .finish()
     }
 }
 
 impl PoseModel {
-    /// Loads and optimises `pose_detection.onnx` and `pose_landmark_heavy.onnx`.
+    /// Loads `pose_detection.onnx` and `pose_landmark_heavy.onnx`, and
+    /// [`MOVENET_FILE`] from the detector's folder when it is there (a folder
+    /// without it, as before MoveNet was added, gives BlazePose's detector
+    /// alone; a MoveNet file that is there but does not load is an error).
     pub fn load(detector: &Path, landmarks: &Path) -> Result<PoseModel, PoseError> {
+        let movenet = detector
+            .parent()
+            .map(|d| d.join(MOVENET_FILE))
+            .filter(|p| p.exists());
+        PoseModel::load_with(detector, landmarks, movenet.as_deref())
+    }
+
+    /// [`PoseModel::load`] with the MoveNet file named (`None`: without MoveNet).
+    pub fn load_with(
+        detector: &Path,
+        landmarks: &Path,
+        movenet: Option<&Path>,
+    ) -> Result<PoseModel, PoseError> {
         let detector = Net::load(
             detector,
             DETECTOR_INPUT,
@@ -63,10 +84,87 @@ impl PoseModel {
                 ("world landmarks", MODEL_LANDMARKS * 3),
             ],
         )?;
+        let cells = MOVENET_GRID * MOVENET_GRID;
+        let heads = MovenetHeads::OUTPUTS.map(|(name, channels)| (name, cells * channels));
+        let movenet = movenet
+            .map(|p| Net::load_named(p, MOVENET_INPUT, &heads))
+            .transpose()?;
         Ok(PoseModel {
             detector,
             landmarks,
+            movenet,
         })
+    }
+
+    /// Whether the MoveNet detector is loaded.
+    pub fn has_movenet(&self) -> bool {
+        self.movenet.is_some()
+    }
+
+    /// MoveNet on the letterboxed photo: its six people (strongest centre
+    /// first, weak ones included), in photo pixels. `Ok(None)` when MoveNet is
+    /// not loaded.
+    pub fn movenet_people(
+        &self,
+        photo: &RgbImage,
+    ) -> Result<Option<Vec<MovenetPerson>>, PoseError> {
+        let Some(out) = self.movenet_outputs(photo)? else {
+            return Ok(None);
+        };
+        let [center, keypoint_heatmap, keypoint_regression, keypoint_offset, box_scale, box_offset] =
+            &out[..]
+        else {
+            return Err(PoseError::BadOutputShape {
+                tensor: "MoveNet outputs".into(),
+                expected: 6,
+                got: out.len(),
+            });
+        };
+        let heads = MovenetHeads {
+            center,
+            keypoint_heatmap,
+            keypoint_regression,
+            keypoint_offset,
+            box_scale,
+            box_offset,
+        };
+        let (w, h) = photo.dimensions();
+        let to_photo = Roi::letterbox(w, h).crop_transform(MOVENET_INPUT);
+        Ok(Some(
+            decode_movenet(&heads)?
+                .iter()
+                .map(|p| p.to_photo(&to_photo))
+                .collect(),
+        ))
+    }
+
+    /// MoveNet's six raw heads on the letterboxed photo (in
+    /// [`MovenetHeads::OUTPUTS`] order), before [`decode_movenet`]; `Ok(None)`
+    /// when MoveNet is not loaded.
+    pub fn movenet_outputs(&self, photo: &RgbImage) -> Result<Option<Vec<Vec<f32>>>, PoseError> {
+        let Some(net) = &self.movenet else {
+            return Ok(None);
+        };
+        let (w, h) = photo.dimensions();
+        if w == 0 || h == 0 {
+            return Err(PoseError::BadPhoto {
+                width: w,
+                height: h,
+                problem: "the photo is empty".into(),
+            });
+        }
+        let letterbox = Roi::letterbox(w, h);
+        let input = to_tensor(
+            &warp_fixed(
+                photo,
+                &letterbox.crop_homography(MOVENET_INPUT),
+                MOVENET_INPUT,
+                Border::Zero,
+            ),
+            0.0,
+            255.0,
+        );
+        net.run(input).map(Some)
     }
 
     /// Every person found with the default [`DetectOptions`] (the whole photo,

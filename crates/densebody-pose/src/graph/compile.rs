@@ -203,7 +203,9 @@ pub(crate) fn compile(bytes: &[u8], input: &[usize]) -> Result<Graph> {
         outputs.push(v);
     }
     let Builder { shapes, steps, .. } = b;
-    Ok(finish(shapes, steps, outputs, input))
+    let mut g = finish(shapes, steps, outputs, input);
+    g.output_names = graph.output.iter().map(|o| o.name.clone()).collect();
+    Ok(g)
 }
 
 /// Fuses clamps, converts image outputs to NCHW order and plans buffer lifetimes.
@@ -283,6 +285,7 @@ fn finish(mut shapes: Vec<Shape>, steps: Vec<Step>, outputs: Vec<usize>, input: 
         shapes,
         input_len: input.iter().product(),
         outputs,
+        output_names: Vec::new(),
         dead_after,
     }
 }

@@ -108,6 +108,8 @@ pub(crate) struct Graph {
     input_len: usize,
     /// Graph outputs: value, ONNX dimensions.
     outputs: Vec<(usize, Vec<usize>)>,
+    /// The outputs' names in the file, same order.
+    output_names: Vec<String>,
     /// Per step, the values no later step reads (dropped after it).
     dead_after: Vec<Vec<usize>>,
 }
@@ -119,6 +121,11 @@ impl Graph {
             .iter()
             .map(|(_, d)| d.iter().product())
             .collect()
+    }
+
+    /// Names of the outputs, in the file's order.
+    pub(crate) fn output_names(&self) -> &[String] {
+        &self.output_names
     }
 
     /// Runs on `input` (the declared input's element count, row-major); returns

@@ -98,3 +98,8 @@ fn detector_matches_tract() {
 fn landmark_model_matches_tract() {
     check(crate::LANDMARK_FILE, crate::LANDMARK_INPUT, 0.0, 1.0);
 }
+
+#[test]
+fn movenet_matches_tract() {
+    check(crate::MOVENET_FILE, crate::MOVENET_INPUT, 0.0, 255.0);
+}
