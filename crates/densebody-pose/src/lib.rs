@@ -35,15 +35,15 @@ pub use landmarks::{
 };
 pub use mask::CropMask;
 pub use model::{set_pose_threads, POSE_THREADS_ENV};
+pub use movenet::{
+    decode_movenet, movenet_detection, movenet_roi, MovenetHeads, MovenetKeypoint, MovenetPerson,
+    MIN_KEYPOINT_SCORE, MOVENET_GRID, MOVENET_INPUT, MOVENET_KEYPOINTS, MOVENET_PEOPLE,
+};
 pub use multi::{
     group_regions, mask_overlap, plausible, same_person, same_region, turn_checked, windows,
     Candidate, DetectOptions, Search, Source, Verdict, Window, MAX_WINDOW_ASPECT, MAX_WINDOW_TALL,
     MIN_CROP_EXTENT, SAME_MASK_OVERLAP, SAME_REGION_DISTANCE, SAME_REGION_SCALE,
     SAME_TORSO_DISTANCE, TURN_DISAGREEMENT,
-};
-pub use movenet::{
-    decode_movenet, movenet_detection, movenet_roi, MovenetHeads, MovenetKeypoint, MovenetPerson,
-    MIN_KEYPOINT_SCORE, MOVENET_GRID, MOVENET_INPUT, MOVENET_KEYPOINTS, MOVENET_PEOPLE,
 };
 pub use paths::{DETECTOR_FILE, LANDMARK_FILE, MOVENET_FILE, POSE_DIR_ENV};
 pub use pose::{PoseModel, MIN_POSE_SCORE};

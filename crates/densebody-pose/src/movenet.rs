@@ -177,7 +177,8 @@ pub fn decode_movenet(heads: &MovenetHeads) -> Result<Vec<MovenetPerson>, PoseEr
     // NaN sorts last; equal values keep index order (stable sort).
     order.sort_by(|&a, &b| {
         let (va, vb) = (peak[a], peak[b]);
-        vb.partial_cmp(&va).unwrap_or_else(|| va.is_nan().cmp(&vb.is_nan()))
+        vb.partial_cmp(&va)
+            .unwrap_or_else(|| va.is_nan().cmp(&vb.is_nan()))
     });
     order.truncate(MOVENET_PEOPLE);
 
@@ -200,7 +201,10 @@ pub fn decode_movenet(heads: &MovenetHeads) -> Result<Vec<MovenetPerson>, PoseEr
                 heads.box_scale[idx * 2].max(0.0),
                 heads.box_scale[idx * 2 + 1].max(0.0),
             );
-            let (cy, cx) = (y + heads.box_offset[idx * 2], x + heads.box_offset[idx * 2 + 1]);
+            let (cy, cx) = (
+                y + heads.box_offset[idx * 2],
+                x + heads.box_offset[idx * 2 + 1],
+            );
             let clip = |v: f32| v.min(gf).max(0.0);
             Centre {
                 score: peak[idx],
@@ -273,7 +277,9 @@ pub fn decode_movenet(heads: &MovenetHeads) -> Result<Vec<MovenetPerson>, PoseEr
                 counted += 1;
             }
         }
-        let [y0, x0, y1, x1] = ctr.bbox.map(|v| (v * 4.0 / MOVENET_INPUT as f32).clamp(0.0, 1.0));
+        let [y0, x0, y1, x1] = ctr
+            .bbox
+            .map(|v| (v * 4.0 / MOVENET_INPUT as f32).clamp(0.0, 1.0));
         people.push(MovenetPerson {
             score: sum / counted.max(1) as f32,
             bbox: [x0, y0, x1, y1],
@@ -305,7 +311,9 @@ fn mean_of(p: &MovenetPerson, ids: &[usize], min: f32) -> Option<[f32; 2]> {
         .collect();
     (!pts.is_empty()).then(|| {
         let n = pts.len() as f32;
-        let s = pts.iter().fold([0.0, 0.0], |a, p| [a[0] + p[0], a[1] + p[1]]);
+        let s = pts
+            .iter()
+            .fold([0.0, 0.0], |a, p| [a[0] + p[0], a[1] + p[1]]);
         [s[0] / n, s[1] / n]
     })
 }

@@ -39,7 +39,15 @@ impl Heads {
 
     /// A person centred on cell (y, x) with a box of (bh, bw) cells and keypoint
     /// k regressed to (y + dy[k], x + dx[k]) and peaking in the heatmap there.
-    fn person(&mut self, y: usize, x: usize, score: f32, bh: f32, bw: f32, kps: &[(i32, i32, f32)]) {
+    fn person(
+        &mut self,
+        y: usize,
+        x: usize,
+        score: f32,
+        bh: f32,
+        bw: f32,
+        kps: &[(i32, i32, f32)],
+    ) {
         let c = y * G + x;
         self.center[c] = score;
         self.scale[2 * c] = bh;
@@ -126,10 +134,13 @@ fn centre_peaks_are_suppressed_within_five_cells() {
     h.center[30 * G + 40] = 0.6;
     let people = decode_movenet(&h.view()).expect("decodes");
     let scores: Vec<f32> = people.iter().map(|p| p.score).collect();
-    // Second slot is the far peak (its keypoints find the heatmap of the first
-    // person only where the weight reaches: it still scores > 0).
+    // The second slot is the far peak (its box is empty: no size), not the
+    // suppressed neighbour.
     assert!(scores[0] > 0.7, "{scores:?}");
-    assert!(people[1].bbox == [40.0 * 4.0 / 256.0; 4], "{:?}", people[1].bbox);
+    let s = 4.0 / 256.0;
+    assert_eq!(people[1].bbox, [40.0 * s, 30.0 * s, 40.0 * s, 30.0 * s]);
+    // An empty box holds no keypoint: the person scores 0.
+    assert_eq!(people[1].score, 0.0);
 }
 
 #[test]
@@ -161,8 +172,8 @@ fn kp(x: f32, y: f32, score: f32) -> MovenetKeypoint {
 fn person_px() -> MovenetPerson {
     let mut k = [kp(0.0, 0.0, 0.9); MOVENET_KEYPOINTS];
     k[0] = kp(500.0, 330.0, 0.9);
-    for i in 1..5 {
-        k[i] = kp(490.0 + 5.0 * i as f32, 320.0, 0.9);
+    for (i, dx) in [(1, -5.0), (2, 5.0), (3, -10.0), (4, 10.0)] {
+        k[i] = kp(500.0 + dx, 320.0, 0.9);
     }
     k[5] = kp(440.0, 400.0, 0.9);
     k[6] = kp(560.0, 400.0, 0.9);
@@ -186,7 +197,10 @@ fn person_px() -> MovenetPerson {
 #[test]
 fn roi_of_a_standing_person_is_hip_centred_and_upright() {
     let roi = movenet_roi(&person_px(), MIN_KEYPOINT_SCORE).expect("roi");
-    assert!((roi.cx - 500.0).abs() < 1e-3 && (roi.cy - 600.0).abs() < 1e-3, "{roi:?}");
+    assert!(
+        (roi.cx - 500.0).abs() < 1e-3 && (roi.cy - 600.0).abs() < 1e-3,
+        "{roi:?}"
+    );
     assert!(roi.rotation.abs() < 1e-5, "{roi:?}");
     // The ankles are the farthest (300.7 px), with the margin; the box's top and
     // bottom edges are 300 and 320 px away along the body.
@@ -196,7 +210,9 @@ fn roi_of_a_standing_person_is_hip_centred_and_upright() {
     assert_eq!(det.roi, roi);
     // Its circle point gives the same crop back.
     assert_eq!(
-        Roi::from_keypoints(det.keypoints[0], det.keypoints[1]).size.round(),
+        Roi::from_keypoints(det.keypoints[0], det.keypoints[1])
+            .size
+            .round(),
         roi.size.round()
     );
     assert_eq!(det.bbox, [420.0, 300.0, 160.0, 620.0]);
@@ -292,8 +308,16 @@ fn to_photo_maps_the_letterbox_back() {
     p.bbox = [0.25, 0.25, 0.75, 0.5];
     p.keypoints[0] = kp(0.5, 0.5, 0.7);
     let q = p.to_photo(&t);
-    assert!((q.keypoints[0].x - 256.0).abs() < 1e-3, "{:?}", q.keypoints[0]);
-    assert!((q.keypoints[0].y - 128.0).abs() < 1e-3, "{:?}", q.keypoints[0]);
+    assert!(
+        (q.keypoints[0].x - 256.0).abs() < 1e-3,
+        "{:?}",
+        q.keypoints[0]
+    );
+    assert!(
+        (q.keypoints[0].y - 128.0).abs() < 1e-3,
+        "{:?}",
+        q.keypoints[0]
+    );
     assert_eq!(q.keypoints[0].score, 0.7);
     let want = [128.0, 0.0, 384.0, 128.0];
     for (a, b) in q.bbox.iter().zip(want) {
