@@ -82,6 +82,28 @@ impl Camera {
     }
 }
 
+/// The world-to-camera rotation and translation of a camera at `eye` looking at
+/// `target`, world y up, rolled by `roll` radians about its view axis.
+pub fn look_at(eye: [f32; 3], target: [f32; 3], roll: f32) -> ([[f32; 3]; 3], [f32; 3]) {
+    let z = normalize([target[0] - eye[0], target[1] - eye[1], target[2] - eye[2]]);
+    let x0 = normalize(cross(z, [0.0, 1.0, 0.0]));
+    let y0 = cross(z, x0);
+    let (s, c) = roll.sin_cos();
+    let x = [
+        c * x0[0] + s * y0[0],
+        c * x0[1] + s * y0[1],
+        c * x0[2] + s * y0[2],
+    ];
+    let y = cross(z, x);
+    let rotation = [x, y, z];
+    let translation = [
+        -(x[0] * eye[0] + x[1] * eye[1] + x[2] * eye[2]),
+        -(y[0] * eye[0] + y[1] * eye[1] + y[2] * eye[2]),
+        -(z[0] * eye[0] + z[1] * eye[1] + z[2] * eye[2]),
+    ];
+    (rotation, translation)
+}
+
 /// Samples a camera looking at the posed body and a square crop that centres it.
 ///
 /// `verts` are the posed vertices (world). The crop is the body's projected bounding
@@ -125,22 +147,7 @@ pub fn sample_camera(
         centre[1] + distance * elevation.sin(),
         centre[2] + distance * elevation.cos() * azimuth.cos(),
     ];
-    let z = normalize([centre[0] - eye[0], centre[1] - eye[1], centre[2] - eye[2]]);
-    let x0 = normalize(cross(z, [0.0, 1.0, 0.0]));
-    let y0 = cross(z, x0);
-    let (s, c) = roll.sin_cos();
-    let x = [
-        c * x0[0] + s * y0[0],
-        c * x0[1] + s * y0[1],
-        c * x0[2] + s * y0[2],
-    ];
-    let y = cross(z, x);
-    let rotation = [x, y, z];
-    let translation = [
-        -(x[0] * eye[0] + x[1] * eye[1] + x[2] * eye[2]),
-        -(y[0] * eye[0] + y[1] * eye[1] + y[2] * eye[2]),
-        -(z[0] * eye[0] + z[1] * eye[1] + z[2] * eye[2]),
-    ];
+    let (rotation, translation) = look_at(eye, centre, roll);
     // The person sits anywhere in the middle of the virtual photo (off-axis perspective).
     let shift = [
         rng.random_range(-0.25f32..0.25) * PHOTO_WIDTH,

@@ -52,6 +52,19 @@ impl VisBuffer {
     /// (y down) are skipped: counter-clockwise-from-outside faces seen from the front
     /// have negative signed area in y-down pixel coordinates.
     pub fn draw(&mut self, verts: &[ScreenVertex], faces: &[[u32; 3]], cull: bool) {
+        self.draw_numbered(verts, faces, cull, 0);
+    }
+
+    /// [`VisBuffer::draw`] with the faces numbered from `first_face` in the face
+    /// buffer: several meshes share one depth test (the people of a group render)
+    /// and each pixel still says whose face it shows.
+    pub fn draw_numbered(
+        &mut self,
+        verts: &[ScreenVertex],
+        faces: &[[u32; 3]],
+        cull: bool,
+        first_face: u32,
+    ) {
         let (w, h) = (self.width as i32, self.height as i32);
         for (fi, f) in faces.iter().enumerate() {
             let (a, b, c) = (
@@ -91,7 +104,7 @@ impl VisBuffer {
                         let p = row + x as usize;
                         if iz > self.inv_z[p] {
                             self.inv_z[p] = iz;
-                            self.face[p] = fi as u32;
+                            self.face[p] = first_face + fi as u32;
                         }
                     }
                     e0 += dx0;

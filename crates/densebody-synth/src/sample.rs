@@ -7,8 +7,8 @@ use crate::camera::{sample_camera, Camera, Crop};
 use crate::config::{Split, SynthConfig};
 use crate::degrade::{apply_float, jpeg_roundtrip, Degradations};
 use crate::error::SynthError;
-use crate::fastpose::FastPoser;
-use crate::pose::PoseSources;
+use crate::fastpose::{FastPosed, FastPoser};
+use crate::pose::{PoseSources, SampledPose};
 use crate::raster::{ScreenVertex, VisBuffer};
 use crate::rng::{SampleKey, Stream};
 use crate::shade::{antialias_silhouette, shade, vertex_normals, Lights, ShadeInputs};
@@ -63,14 +63,14 @@ pub struct Sample {
 /// Reusable buffers of one worker (no per-sample allocation of the large arrays).
 #[derive(Default)]
 pub struct Workspace {
-    vis: Option<VisBuffer>,
-    screen: Vec<ScreenVertex>,
-    cam_verts: Vec<[f32; 3]>,
-    normals: Vec<[f32; 3]>,
-    materials: Vec<u8>,
-    rgb: Vec<f32>,
-    bg: Vec<f32>,
-    tmp: Vec<f32>,
+    pub(crate) vis: Option<VisBuffer>,
+    pub(crate) screen: Vec<ScreenVertex>,
+    pub(crate) cam_verts: Vec<[f32; 3]>,
+    pub(crate) normals: Vec<[f32; 3]>,
+    pub(crate) materials: Vec<u8>,
+    pub(crate) rgb: Vec<f32>,
+    pub(crate) bg: Vec<f32>,
+    pub(crate) tmp: Vec<f32>,
 }
 
 /// Generates samples for one body model and configuration. Immutable and shareable.
@@ -175,18 +175,12 @@ impl Synthesizer {
         let model = &*self.model;
         let cfg = &self.config;
         let res = cfg.resolution;
-
-        let mut rng = key.rng(Stream::Shape);
-        let normal = Normal::new(0.0f32, cfg.beta_sd.max(1e-6))
-            .map_err(|e| SynthError::Config(e.to_string()))?;
-        let beta: Vec<f32> = (0..model.num_shapes)
-            .map(|_| normal.sample(&mut rng).clamp(-cfg.beta_clip, cfg.beta_clip))
-            .collect();
-
-        let mut rng = key.rng(Stream::Pose);
-        let sampled = self.poses.sample(key.split, cfg.clip_probability, &mut rng);
-        let posed = self.poser.pose(model, &beta, &sampled.pose)?;
-        let joints24 = model.smpl24_joints(&posed.joints);
+        let Body {
+            beta,
+            sampled,
+            posed,
+            joints24,
+        } = self.sample_body(key)?;
 
         let mut rng = key.rng(Stream::Camera);
         let (camera, crop) = sample_camera(&posed.vertices, res, cfg.margin, key.split, &mut rng);
@@ -239,6 +233,33 @@ impl Synthesizer {
         })
     }
 
+    /// The shaped, posed body of `key` (its shape and pose streams).
+    pub(crate) fn sample_body(&self, key: SampleKey) -> Result<Body, SynthError> {
+        let model = &*self.model;
+        let cfg = &self.config;
+        let mut rng = key.rng(Stream::Shape);
+        let normal = Normal::new(0.0f32, cfg.beta_sd.max(1e-6))
+            .map_err(|e| SynthError::Config(e.to_string()))?;
+        let beta: Vec<f32> = (0..model.num_shapes)
+            .map(|_| normal.sample(&mut rng).clamp(-cfg.beta_clip, cfg.beta_clip))
+            .collect();
+
+        let mut rng = key.rng(Stream::Pose);
+        let sampled = self.poses.sample(key.split, cfg.clip_probability, &mut rng);
+        let posed = self.poser.pose(model, &beta, &sampled.pose)?;
+        let joints24 = model.smpl24_joints(&posed.joints);
+        Ok(Body {
+            beta,
+            sampled,
+            posed,
+            joints24,
+        })
+    }
+
+    pub(crate) fn regions(&self) -> &RegionTable {
+        &self.regions
+    }
+
     /// The photo-like image of a posed sample (`ws.cam_verts` already in the
     /// camera frame): screen projection, visibility, shading, background,
     /// occluders, degradations. Returns (image, background name, occluders, degradations).
@@ -252,6 +273,8 @@ impl Synthesizer {
         let model = &*self.model;
         let cfg = &self.config;
         let res = cfg.resolution;
+        let floor_y = vertices.iter().map(|v| v[1]).fold(f32::MAX, f32::min);
+        let background = draw_background_into(key, camera, floor_y, ws);
         ws.screen.clear();
         ws.screen.extend(ws.cam_verts.iter().map(|&p| {
             let q = camera.project(p);
@@ -271,31 +294,6 @@ impl Synthesizer {
         let lights = Lights::sample(&mut rng);
         outfit.assign(&self.regions, &mut ws.materials);
 
-        // The background is drawn at half resolution and upsampled: 4x cheaper, and
-        // its softness reads like depth of field behind the in-focus person.
-        let half = res.div_ceil(2);
-        ws.bg.clear();
-        ws.bg.resize(half * half * 3, 0.0);
-        let mut half_cam = camera.clone();
-        let k = half as f32 / res as f32;
-        (half_cam.fx, half_cam.fy, half_cam.cx, half_cam.cy) =
-            (camera.fx * k, camera.fy * k, camera.cx * k, camera.cy * k);
-        (half_cam.width, half_cam.height) = (half, half);
-        let mut rng = key.rng(Stream::Background);
-        let floor_y = vertices.iter().map(|v| v[1]).fold(f32::MAX, f32::min);
-        let background = draw_background(
-            &mut Canvas {
-                width: half,
-                height: half,
-                rgb: &mut ws.bg,
-            },
-            &half_cam,
-            floor_y,
-            &mut rng,
-        );
-        ws.rgb.clear();
-        ws.rgb.resize(res * res * 3, 0.0);
-        resize_bilinear(&ws.bg, half, half, &mut ws.rgb, res, res);
         let mut canvas = Canvas {
             width: res,
             height: res,
@@ -332,26 +330,7 @@ impl Synthesizer {
             occluders = draw_occluders(&mut canvas, bbox, &mut rng);
         }
 
-        let mut rng = key.rng(Stream::Degrade);
-        let degradations = if cfg.degrade {
-            Degradations::sample(&mut rng)
-        } else {
-            Degradations::none()
-        };
-        let mut image = Vec::new();
-        apply_float(
-            &mut ws.rgb,
-            res,
-            res,
-            &degradations,
-            rng.random(),
-            &mut ws.tmp,
-            &mut image,
-        );
-        if degradations.jpeg_quality > 0 {
-            jpeg_roundtrip(&mut image, res, res, degradations.jpeg_quality)?;
-        }
-
+        let (image, degradations) = degrade_into_image(key, cfg.degrade, (res, res), ws)?;
         Ok((image, background, occluders, degradations))
     }
 
@@ -359,6 +338,81 @@ impl Synthesizer {
     pub fn crop_frame(&self, camera: &Camera, root_depth: f32) -> Result<CropFrame, SynthError> {
         sample_crop_frame(camera, root_depth)
     }
+}
+
+/// The shaped, posed body of one sample key.
+pub(crate) struct Body {
+    pub beta: Vec<f32>,
+    pub sampled: SampledPose,
+    pub posed: FastPosed,
+    /// The 24 SMPL-named joints, world.
+    pub joints24: Vec<[f32; 3]>,
+}
+
+/// Draws the background of `key` seen through `camera` (its width x height) into
+/// `ws.rgb`; returns its kind. The background is drawn at half resolution and
+/// upsampled: 4x cheaper, and its softness reads like depth of field behind the
+/// in-focus people.
+pub(crate) fn draw_background_into(
+    key: SampleKey,
+    camera: &Camera,
+    floor_y: f32,
+    ws: &mut Workspace,
+) -> &'static str {
+    let (w, h) = (camera.width, camera.height);
+    let (half_w, half_h) = (w.div_ceil(2), h.div_ceil(2));
+    ws.bg.clear();
+    ws.bg.resize(half_w * half_h * 3, 0.0);
+    let mut half_cam = camera.clone();
+    let (kx, ky) = (half_w as f32 / w as f32, half_h as f32 / h as f32);
+    (half_cam.fx, half_cam.fy, half_cam.cx, half_cam.cy) =
+        (camera.fx * kx, camera.fy * ky, camera.cx * kx, camera.cy * ky);
+    (half_cam.width, half_cam.height) = (half_w, half_h);
+    let mut rng = key.rng(Stream::Background);
+    let background = draw_background(
+        &mut Canvas {
+            width: half_w,
+            height: half_h,
+            rgb: &mut ws.bg,
+        },
+        &half_cam,
+        floor_y,
+        &mut rng,
+    );
+    ws.rgb.clear();
+    ws.rgb.resize(w * h * 3, 0.0);
+    resize_bilinear(&ws.bg, half_w, half_h, &mut ws.rgb, w, h);
+    background
+}
+
+/// The 8-bit image of `ws.rgb` (`w` x `h`) after the degradations of `key` (none
+/// unless `degrade`).
+pub(crate) fn degrade_into_image(
+    key: SampleKey,
+    degrade: bool,
+    (w, h): (usize, usize),
+    ws: &mut Workspace,
+) -> Result<(Vec<u8>, Degradations), SynthError> {
+    let mut rng = key.rng(Stream::Degrade);
+    let degradations = if degrade {
+        Degradations::sample(&mut rng)
+    } else {
+        Degradations::none()
+    };
+    let mut image = Vec::new();
+    apply_float(
+        &mut ws.rgb,
+        w,
+        h,
+        &degradations,
+        rng.random(),
+        &mut ws.tmp,
+        &mut image,
+    );
+    if degradations.jpeg_quality > 0 {
+        jpeg_roundtrip(&mut image, w, h, degradations.jpeg_quality)?;
+    }
+    Ok((image, degradations))
 }
 
 /// The crop frame (densebody_uvmap) of a sample from its metadata.

@@ -160,14 +160,9 @@ impl ShardWriter {
         }
         let sh = self.current.as_mut().expect("shard opened above");
         let img_path = sh.partial.join("images").join(format!("{next:08}.png"));
-        let mut png = Vec::new();
-        image::codecs::png::PngEncoder::new_with_quality(
-            &mut png,
-            image::codecs::png::CompressionType::Fast,
-            image::codecs::png::FilterType::Sub,
-        )
-        .write_image_rgb(&sample.image, sample.resolution)
-        .map_err(|e| SynthError::invalid(&img_path, format!("PNG encode failed: {e}")))?;
+        let side = sample.resolution as u32;
+        let png = encode_png(&sample.image, side, side, image::ExtendedColorType::Rgb8)
+            .map_err(|e| SynthError::invalid(&img_path, format!("PNG encode failed: {e}")))?;
         std::fs::write(&img_path, &png).map_err(|e| SynthError::io(&img_path, e))?;
         let mut buf = Vec::with_capacity(sample.map.len() * 2);
         for &v in &sample.map {
@@ -236,20 +231,23 @@ impl ShardWriter {
     }
 }
 
-trait WriteRgb {
-    fn write_image_rgb(self, rgb: &[u8], side: usize) -> image::ImageResult<()>;
-}
-
-impl<W: Write> WriteRgb for image::codecs::png::PngEncoder<W> {
-    fn write_image_rgb(self, rgb: &[u8], side: usize) -> image::ImageResult<()> {
-        use image::ImageEncoder;
-        self.write_image(
-            rgb,
-            side as u32,
-            side as u32,
-            image::ExtendedColorType::Rgb8,
-        )
-    }
+/// A PNG of 8-bit `pixels` (`colour`: RGB or grey), fast compression: the
+/// dataset's image files.
+pub(crate) fn encode_png(
+    pixels: &[u8],
+    width: u32,
+    height: u32,
+    colour: image::ExtendedColorType,
+) -> image::ImageResult<Vec<u8>> {
+    use image::ImageEncoder;
+    let mut png = Vec::new();
+    image::codecs::png::PngEncoder::new_with_quality(
+        &mut png,
+        image::codecs::png::CompressionType::Fast,
+        image::codecs::png::FilterType::Sub,
+    )
+    .write_image(pixels, width, height, colour)?;
+    Ok(png)
 }
 
 /// Reads a dataset written by [`ShardWriter`], one sample at a time.

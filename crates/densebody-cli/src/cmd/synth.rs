@@ -1,14 +1,16 @@
 //! `densebody synth`: synthetic training/test samples (docs/dataset.md).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use crate::exit::{bad_input, usage};
 use anyhow::Context;
 use densebody_body::BodyModel;
+use densebody_synth::group::{GroupIndex, GroupWriter};
 use densebody_synth::shard::{DatasetIndex, ShardWriter};
 use densebody_synth::{
-    clips, preview, sample_crop_frame, PoseSources, SampleStream, Split, SynthConfig, Synthesizer,
+    clips, preview, sample_crop_frame, GroupConfig, PoseSources, SampleStream, Split, SynthConfig,
+    Synthesizer, Workspace,
 };
 use densebody_train::evidence_file::{EvidenceWriter, EVIDENCE_DIR};
 use densebody_train::input::EvidenceDrawer;
@@ -18,7 +20,8 @@ const EXAMPLE: &str = "Examples:
   densebody synth -o data/test --count 2000 --seed 1 --split test --preview
   densebody synth -o data/mine --count 500 --seed 7 --poses walk.bvh --poses dance.bvh
   densebody synth -o data/train --count 100000 --seed 1 --pose-corpus data/poses/cmu
-  densebody synth --bench --count 400 --jobs 1 --json     # samples/s per core, nothing written";
+  densebody synth --bench --count 400 --jobs 1 --json     # samples/s per core, nothing written
+  densebody synth -o data/groups --count 100 --seed 5 --split test --people 2..5 --width 960 --height 640";
 
 /// Arguments of `densebody synth`.
 #[derive(clap::Args)]
@@ -87,6 +90,19 @@ pub struct Args {
     /// Body model (.safetensors asset, SMPL .npz/.pkl); default: the embedded model.
     #[arg(long, value_name = "MODEL")]
     pub body: Option<PathBuf>,
+    /// Group renders: this many people (N or A..B, e.g. 2..5) per landscape photo
+    /// of --width x --height, on one floor at different depths, some facing away,
+    /// small, overlapping or cut off by the frame; per-person ground truth (boxes,
+    /// visible share, 2D joints, facing) and an owner map instead of position maps
+    /// (docs/dataset.md, "Group renders").
+    #[arg(long, value_name = "N|A..B", conflicts_with_all = ["bench", "evidence", "geometry_only", "map_resolution", "preview"])]
+    pub people: Option<String>,
+    /// Group photo width in pixels (with --people).
+    #[arg(long, value_name = "W", default_value_t = 960, requires = "people")]
+    pub width: usize,
+    /// Group photo height in pixels (with --people).
+    #[arg(long, value_name = "H", default_value_t = 640, requires = "people")]
+    pub height: usize,
     /// Print a JSON summary on stdout.
     #[arg(long)]
     pub json: bool,
@@ -134,6 +150,110 @@ fn pose_sources(args: &Args, model: &BodyModel, split: Split) -> anyhow::Result<
         }
     }
     Ok(poses)
+}
+
+/// Refuses to write over a dataset in `dir` unless `overwrite`, then removes our
+/// own files of one there (shard folders, group images, indexes).
+fn prepare_output(dir: &Path, overwrite: bool) -> anyhow::Result<()> {
+    if dir.join("index.json").exists() && !overwrite {
+        return Err(usage(format!(
+            "{} already holds a dataset (index.json): pass --overwrite to replace it",
+            dir.display()
+        )));
+    }
+    if dir.exists() && !dir.is_dir() {
+        return Err(bad_input(format!(
+            "{} exists and is not a directory",
+            dir.display()
+        )));
+    }
+    if overwrite && dir.is_dir() {
+        // Only our own files: shard folders, group photos and owner maps, indexes.
+        for e in
+            std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))?
+        {
+            let p = e?.path();
+            let name = p
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let ours = [EVIDENCE_DIR, "images", "owners"].contains(&name.as_str());
+            if p.is_dir() && (name.starts_with("shard-") || ours) {
+                std::fs::remove_dir_all(&p)
+                    .with_context(|| format!("cannot remove {}", p.display()))?;
+            } else if ["index.json", "preview.png", "meta.jsonl"].contains(&name.as_str()) {
+                std::fs::remove_file(&p)
+                    .with_context(|| format!("cannot remove {}", p.display()))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Writes the group set `index` describes (render i from (seed, split, i)) with
+/// `jobs` threads, in index order.
+fn write_groups(
+    synth: &Synthesizer,
+    dir: &Path,
+    index: GroupIndex,
+    jobs: usize,
+    json: bool,
+) -> anyhow::Result<()> {
+    let (count, seed, split, group) = (index.count, index.seed, index.split, index.group);
+    let mut writer = GroupWriter::create(dir, index)?;
+    let pb = crate::cmd::args::counter_bar(count, "", "group renders");
+    let start = std::time::Instant::now();
+    let mut people = 0usize;
+    let mut next = 0u64;
+    while next < count {
+        // One render per thread at a time; pushed in order.
+        let batch: Vec<u64> = (next..count.min(next + jobs as u64)).collect();
+        let renders = std::thread::scope(|sc| {
+            let handles: Vec<_> = batch
+                .iter()
+                .map(|&i| {
+                    sc.spawn(move || {
+                        synth.generate_group(&group, seed, split, i, &mut Workspace::default())
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("group render thread panicked"))
+                .collect::<Result<Vec<_>, _>>()
+        })?;
+        for r in &renders {
+            writer.push(r)?;
+            people += r.meta.people.len();
+            pb.inc(1);
+        }
+        next += batch.len() as u64;
+    }
+    pb.finish_and_clear();
+    writer.finish()?;
+    let seconds = start.elapsed().as_secs_f64();
+    if json {
+        let out = serde_json::json!({
+            "output": dir.display().to_string(),
+            "count": count,
+            "people": people,
+            "split": split.as_str(),
+            "seed": seed,
+            "width": group.width,
+            "height": group.height,
+            "seconds": seconds,
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        println!(
+            "wrote {count} {} group renders ({people} people, {}x{}) to {} ({seconds:.1} s)",
+            split.as_str(),
+            group.width,
+            group.height,
+            dir.display()
+        );
+    }
+    Ok(())
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -190,36 +310,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .output
         .clone()
         .ok_or_else(|| usage("-o DIR is required"))?;
-    if dir.join("index.json").exists() && !args.overwrite {
-        return Err(usage(format!(
-            "{} already holds a dataset (index.json): pass --overwrite to replace it",
-            dir.display()
-        )));
-    }
-    if dir.exists() && !dir.is_dir() {
-        return Err(bad_input(format!(
-            "{} exists and is not a directory",
-            dir.display()
-        )));
-    }
-    if args.overwrite && dir.is_dir() {
-        // Only our own files: shard folders and the index.
-        for e in
-            std::fs::read_dir(&dir).with_context(|| format!("cannot list {}", dir.display()))?
-        {
-            let p = e?.path();
-            let name = p
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            if p.is_dir() && (name.starts_with("shard-") || name == EVIDENCE_DIR) {
-                std::fs::remove_dir_all(&p)
-                    .with_context(|| format!("cannot remove {}", p.display()))?;
-            } else if name == "index.json" || name == "preview.png" {
-                std::fs::remove_file(&p)
-                    .with_context(|| format!("cannot remove {}", p.display()))?;
-            }
-        }
+    prepare_output(&dir, args.overwrite)?;
+    if let Some(people) = &args.people {
+        let group = GroupConfig {
+            width: args.width,
+            height: args.height,
+            people: people.parse().map_err(usage)?,
+        };
+        group.validate().map_err(usage)?;
+        let index = GroupIndex {
+            format: String::new(),
+            model: model.name.clone(),
+            seed: args.seed,
+            split,
+            count: args.count,
+            group,
+            joint_names: model.smpl24.names.clone(),
+            config: synth.config().clone(),
+            clips: clip_names,
+        };
+        return write_groups(&synth, &dir, index, jobs, args.json);
     }
     let index = DatasetIndex {
         format: String::new(),
