@@ -29,6 +29,7 @@ use image::RgbImage;
 
 pub mod assets;
 pub mod batch;
+pub mod crowd;
 pub mod error;
 pub mod export;
 pub mod flip;
@@ -112,6 +113,34 @@ fn load_pose_from(
     densebody_pose::PoseModel::load(&det, &lm)
         .map(|p| Some((p, dir)))
         .map_err(|e| PipelineError::BadInput(e.to_string()))
+}
+
+/// The people `pose` finds in `photo`, left to right, with their boxes (people
+/// without a box are left out), and the detector's and the landmark model's time
+/// (ms): the search of [`Pipeline::people`], for callers without a network.
+pub fn find_people(
+    pose: &densebody_pose::PoseModel,
+    photo: &Photo,
+) -> Result<(Vec<FoundPerson>, StageTimes)> {
+    let (w, h) = photo.rgb.dimensions();
+    let search = pose
+        .search(&photo.rgb, &densebody_pose::DetectOptions::default())
+        .map_err(|e| {
+            PipelineError::failed(format!("finding people in {}", photo.path.display()), e)
+        })?;
+    let times = StageTimes {
+        detector_ms: search.detector_ms,
+        landmarks_ms: search.landmark_ms,
+        detector_runs: search.detector_runs,
+        landmark_runs: search.landmark_runs,
+        ..StageTimes::default()
+    };
+    let found = search
+        .people
+        .into_iter()
+        .filter_map(|p| people::body_box(&p, w, h).map(|b| (p, b)))
+        .collect();
+    Ok((found, times))
 }
 
 /// Everything loaded once per run.
@@ -210,35 +239,18 @@ impl Pipeline {
     }
 
     /// The people the pose model finds in `photo`, left to right, with their boxes
-    /// (None without a pose model).
+    /// (None without a pose model). What of each shows among the others:
+    /// [`crowd::landmark_views`].
     pub fn people(&self, photo: &Photo) -> Result<Option<Vec<FoundPerson>>> {
         Ok(self.search_people(photo)?.map(|(p, _)| p))
     }
 
     /// [`Pipeline::people`] with the detector's and the landmark model's time (ms).
     fn search_people(&self, photo: &Photo) -> Result<Option<(Vec<FoundPerson>, StageTimes)>> {
-        let Some(pm) = &self.pose else {
-            return Ok(None);
-        };
-        let (w, h) = photo.rgb.dimensions();
-        let search = pm
-            .search(&photo.rgb, &densebody_pose::DetectOptions::default())
-            .map_err(|e| {
-                PipelineError::failed(format!("finding people in {}", photo.path.display()), e)
-            })?;
-        let times = StageTimes {
-            detector_ms: search.detector_ms,
-            landmarks_ms: search.landmark_ms,
-            detector_runs: search.detector_runs,
-            landmark_runs: search.landmark_runs,
-            ..StageTimes::default()
-        };
-        let found = search
-            .people
-            .into_iter()
-            .filter_map(|p| people::body_box(&p, w, h).map(|b| (p, b)))
-            .collect();
-        Ok(Some((found, times)))
+        self.pose
+            .as_ref()
+            .map(|pm| find_people(pm, photo))
+            .transpose()
     }
 
     /// The body model in use.

@@ -14,11 +14,14 @@ pub struct PersonInfo {
     pub body_box: crate::PersonBox,
     /// The 33 landmarks (photo pixels, visibility), BlazePose order.
     pub landmarks: Vec<densebody_pose::Landmark>,
-    /// Whether each landmark was seen (visible and inside the photo).
+    /// Whether each landmark was seen (visible and inside the photo, not crowded out).
     pub seen: [bool; densebody_pose::NUM_LANDMARKS],
     /// Whether each landmark's place is in view (`people::in_view`: inside the
-    /// photo, visible or on the person's mask).
+    /// photo, visible or on the person's mask; not crowded out).
     pub in_view: [bool; densebody_pose::NUM_LANDMARKS],
+    /// Whether each landmark shows another person instead (`crowd::crowded`):
+    /// neither seen nor in view, and held with confidence 0 by the fit.
+    pub crowded: [bool; densebody_pose::NUM_LANDMARKS],
     /// The 33 world landmarks (metres, hip-centred, camera axes).
     pub world: Vec<[f32; 3]>,
     /// The detector's score.

@@ -12,7 +12,7 @@ use image::RgbImage;
 use crate::framing::{self, FrameError, NormBox};
 use crate::outcome::ms_since;
 use crate::{
-    export, people, preview, FoundPerson, Outcome, OutputFile, PersonBox, PersonChoice, PersonInfo,
+    crowd, export, people, preview, FoundPerson, Outcome, OutputFile, PersonBox, PersonChoice, PersonInfo,
     Pipeline, PipelineError, ReconstructOptions, Result, StageTimes, NO_PERSON_RESIDUAL_MM,
     POOR_REPROJECTION, POOR_RESIDUAL_MM,
 };
@@ -105,8 +105,12 @@ impl Pipeline {
             )));
         };
         let (w, h) = photo.rgb.dimensions();
-        let seen = people::seen(person, w, h);
-        let in_view = people::in_view(person, w, h);
+        // Points that show a neighbour are no evidence of this person.
+        let crowd::LandmarkViews {
+            seen,
+            in_view,
+            crowded,
+        } = crowd::landmark_views(people, index, w, h);
         let crop = body_box.crop(framing::DEFAULT_MARGIN);
         let t = std::time::Instant::now();
         let crop_rgb = densebody_photo::crop_resize(&photo.rgb, &crop, self.resolution());
@@ -120,6 +124,7 @@ impl Pipeline {
             landmarks: person.landmarks.clone(),
             seen,
             in_view,
+            crowded,
             world: person.world.clone(),
             score: person.detection.score,
         };
@@ -253,8 +258,9 @@ impl Pipeline {
         let t = std::time::Instant::now();
         let fitted = match (req.person, &self.guide) {
             (Some(p), Some(g)) => {
-                let ev =
+                let mut ev =
                     self.guided_evidence(&p.landmarks, &p.seen, &p.in_view, &p.world, &req.crop);
+                crowd::hide_crowded(&mut ev.keypoints, &p.crowded);
                 let opts = g.options();
                 densebody_fit::fit_guided(
                     self.fit_model(),

@@ -22,7 +22,7 @@ use densebody_fit::{Keypoints, LandmarkRegressor};
 use densebody_net::DenseBodyNet;
 use densebody_photo::{CropBox, Photo};
 use densebody_pipeline::{
-    framing, people, GuidedEvidence, NetPredictor, PersonBox, PersonChoice, Pipeline,
+    crowd, framing, people, GuidedEvidence, NetPredictor, PersonBox, PersonChoice, Pipeline,
     PipelineError, PoseModelChoice, Predictor,
 };
 use densebody_synth::{sample_crop_frame, Sample};
@@ -227,15 +227,17 @@ impl PoseStage {
             .unwrap_or_default();
         let pose_s = t0.elapsed().as_secs_f64();
         let boxes: Vec<PersonBox> = found.iter().map(|(_, b)| *b).collect();
-        let Some((person, body_box)) =
-            people::choose(&boxes, PersonChoice::Largest).and_then(|i| found.get(i))
-        else {
+        let Some(chosen) = people::choose(&boxes, PersonChoice::Largest) else {
             return Ok(Err(pose_s));
         };
+        let (person, body_box) = &found[chosen];
         // As `Pipeline::reconstruct_person` frames a detected person.
         let (w, h) = photo.rgb.dimensions();
-        let seen = people::seen(person, w, h);
-        let in_view = people::in_view(person, w, h);
+        let crowd::LandmarkViews {
+            seen,
+            in_view,
+            crowded,
+        } = crowd::landmark_views(&found, chosen, w, h);
         let crop = body_box.crop(framing::DEFAULT_MARGIN);
         let crop_rgb = densebody_photo::crop_resize(&photo.rgb, &crop, self.resolution());
         let t1 = Instant::now();
@@ -248,9 +250,10 @@ impl PoseStage {
             .predict(&crop_rgb, evidence.as_ref())
             .map_err(fail)?;
         let network_s = t1.elapsed().as_secs_f64();
-        let guided =
+        let mut guided =
             self.pipeline
                 .guided_evidence(&person.landmarks, &seen, &in_view, &person.world, &crop);
+        crowd::hide_crowded(&mut guided.keypoints, &crowded);
         Ok(Ok(Detected {
             crop,
             map,
