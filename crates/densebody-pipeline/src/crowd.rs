@@ -5,11 +5,12 @@
 //! its own. Such a point shows the neighbour, not the person: it counts as hidden
 //! (not seen, not in view) and holds nothing in the fit (confidence 0, not even
 //! the weak hold of [`people::OUT_OF_VIEW_CONFIDENCE`]: the guess lies on someone
-//! else). docs/evaluation.md ("Crowded scenes") measures it on group renders.
+//! else). The neighbours' masks, boxes and landmarks say where they are;
+//! docs/evaluation.md ("Crowded scenes") measures it on group renders.
 
 use densebody_pose::{Landmark, Person, NUM_LANDMARKS};
 
-use crate::{people, FoundPerson};
+use crate::{people, FoundPerson, PersonBox};
 
 /// Mask probability taken as a person (as in [`people`]).
 const MASK_THRESHOLD: f32 = 0.5;
@@ -45,11 +46,11 @@ pub fn landmark_views(
             crowded: [false; NUM_LANDMARKS],
         };
     };
-    let others: Vec<&Person> = people
+    let others: Vec<(&Person, PersonBox)> = people
         .iter()
         .enumerate()
         .filter(|&(i, _)| i != index)
-        .map(|(_, (p, _))| p)
+        .map(|(_, (p, b))| (p, *b))
         .collect();
     let crowded = crowded(person, &others, width, height);
     let seen = people::seen(person, width, height);
@@ -72,10 +73,15 @@ pub fn landmark_views(
 /// 2. claims it: one of the neighbour's seen landmarks lies within
 ///    [`CLAIM_REACH`] of their size of it, seen more surely (higher visibility)
 ///    than the person's: two landmark models put a point on one body part, and
-///    the one that sees it better keeps it.
+///    the one that sees it better keeps it; or
+/// 3. has it inside their box while the landmark model does not see it and the
+///    person's mask does not cover it (it is in view only through the mask's
+///    reach, [`people::MASK_REACH`]): masks are faint where people overlap, and
+///    an unseen point past the person's own outline, among a neighbour's, is
+///    more likely the neighbour's than a limb's end.
 pub fn crowded(
     person: &Person,
-    others: &[&Person],
+    others: &[(&Person, PersonBox)],
     width: u32,
     height: u32,
 ) -> [bool; NUM_LANDMARKS] {
@@ -84,7 +90,7 @@ pub fn crowded(
     // Each neighbour's claim radius and seen landmarks.
     let claims: Vec<(f32, Vec<&Landmark>)> = others
         .iter()
-        .map(|o| {
+        .map(|(o, _)| {
             let size = o.landmark_box(0.0).map_or(0.0, |b| b[2].max(b[3]));
             let seen = people::seen(o, width, height);
             let pts = o
@@ -103,13 +109,15 @@ pub fn crowded(
         };
         let own = person.mask_at(l.x, l.y) >= MASK_THRESHOLD;
         let unseen = l.visibility < people::SEEN;
-        others.iter().zip(&claims).any(|(o, (reach, pts))| {
+        others.iter().zip(&claims).any(|((o, b), (reach, pts))| {
             let covered = o.mask_at(l.x, l.y) >= MASK_THRESHOLD && (!own || unseen);
             let claimed = pts.iter().any(|m| {
                 m.visibility > l.visibility
                     && (m.x - l.x).powi(2) + (m.y - l.y).powi(2) <= reach * reach
             });
-            covered || claimed
+            let (x, y) = (f64::from(l.x), f64::from(l.y));
+            let in_box = x >= b.x && x < b.x + b.w && y >= b.y && y < b.y + b.h;
+            covered || claimed || (unseen && !own && in_box)
         })
     })
 }

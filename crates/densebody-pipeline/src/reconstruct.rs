@@ -12,9 +12,9 @@ use image::RgbImage;
 use crate::framing::{self, FrameError, NormBox};
 use crate::outcome::ms_since;
 use crate::{
-    crowd, export, people, preview, FoundPerson, Outcome, OutputFile, PersonBox, PersonChoice, PersonInfo,
-    Pipeline, PipelineError, ReconstructOptions, Result, StageTimes, NO_PERSON_RESIDUAL_MM,
-    POOR_REPROJECTION, POOR_RESIDUAL_MM,
+    crowd, export, people, preview, FoundPerson, Outcome, OutputFile, PersonBox, PersonChoice,
+    PersonInfo, Pipeline, PipelineError, ReconstructOptions, Result, StageTimes,
+    NO_PERSON_RESIDUAL_MM, POOR_REPROJECTION, POOR_RESIDUAL_MM,
 };
 
 impl Pipeline {

@@ -300,7 +300,13 @@ impl Synthesizer {
         let owners: Vec<u8> = vis
             .face
             .iter()
-            .map(|&f| if f == NO_FACE { 0 } else { (f as usize / nf + 1) as u8 })
+            .map(|&f| {
+                if f == NO_FACE {
+                    0
+                } else {
+                    (f as usize / nf + 1) as u8
+                }
+            })
             .collect();
 
         let lights = Lights::sample(&mut scene.rng(Stream::Appearance));
@@ -434,7 +440,12 @@ fn truth(
     for (i, _) in owners.iter().enumerate().filter(|(_, &o)| o == owner) {
         let (x, y) = (i % w, i / w);
         visible += 1;
-        vbox = [vbox[0].min(x), vbox[1].min(y), vbox[2].max(x), vbox[3].max(y)];
+        vbox = [
+            vbox[0].min(x),
+            vbox[1].min(y),
+            vbox[2].max(x),
+            vbox[3].max(y),
+        ];
     }
     let box_visible = (visible > 0).then(|| {
         [

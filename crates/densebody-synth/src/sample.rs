@@ -365,8 +365,12 @@ pub(crate) fn draw_background_into(
     ws.bg.resize(half_w * half_h * 3, 0.0);
     let mut half_cam = camera.clone();
     let (kx, ky) = (half_w as f32 / w as f32, half_h as f32 / h as f32);
-    (half_cam.fx, half_cam.fy, half_cam.cx, half_cam.cy) =
-        (camera.fx * kx, camera.fy * ky, camera.cx * kx, camera.cy * ky);
+    (half_cam.fx, half_cam.fy, half_cam.cx, half_cam.cy) = (
+        camera.fx * kx,
+        camera.fy * ky,
+        camera.cx * kx,
+        camera.cy * ky,
+    );
     (half_cam.width, half_cam.height) = (half_w, half_h);
     let mut rng = key.rng(Stream::Background);
     let background = draw_background(

@@ -11,6 +11,7 @@ mod data;
 mod error;
 mod eval;
 mod eval_net;
+pub mod eval_people;
 mod eval_pipeline;
 pub mod eval_real;
 mod eval_report;
@@ -26,6 +27,7 @@ pub use error::{ErrorKind, TrainError};
 pub use eval::{
     evaluate, EvalOptions, EvalProgress, EvalReport, EvidenceOracle, Facing, Occlusion,
 };
+pub use eval_people::{evaluate_people, PeopleOptions, PeopleReport};
 pub use eval_real::{evaluate_real, RealOptions, RealReport};
 pub use train::{
     checkpoint_path, evaluate_set, export_checkpoint, train, weights_metadata, LogLine, Progress,

@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use densebody_pipeline::PoseModelChoice;
 use densebody_train::eval_real::JointErrors;
 use densebody_train::{
-    evaluate, evaluate_real, EvalOptions, EvalReport, EvidenceOracle, Occlusion, RealOptions,
-    RealReport,
+    evaluate, evaluate_people, evaluate_real, EvalOptions, EvalReport, EvidenceOracle, Occlusion,
+    PeopleOptions, PeopleReport, RealOptions, RealReport,
 };
 
 use crate::exit::bad_input;
@@ -18,7 +18,9 @@ const EXAMPLE: &str = "Examples:
   densebody eval --data data/test --weights runs/default/final.safetensors --json
   densebody eval --data data/test --limit 100 --no-fit  # network + re-sampling only
   tools/real3d/fetch.py -o data/real3d                  # photos with motion-capture joints
-  densebody eval --real data/real3d --mirror            # the real-photo 3D benchmark";
+  densebody eval --real data/real3d --mirror            # the real-photo 3D benchmark
+  densebody synth -o data/groups --count 100 --seed 5 --split test --people 2..5
+  densebody eval --people data/groups                   # finding people: recall, duplicates";
 
 /// Arguments of `densebody eval`.
 #[derive(clap::Args)]
@@ -28,10 +30,17 @@ pub struct Args {
     #[arg(
         long,
         value_name = "DIR",
-        required_unless_present = "real",
-        conflicts_with = "real"
+        required_unless_present_any = ["real", "people"],
+        conflicts_with_all = ["real", "people"]
     )]
     pub data: Option<PathBuf>,
+    /// Finding people: a group set written by `densebody synth --people`; the
+    /// pipeline's people search runs on each render and is scored against its
+    /// truth (recall by kind of person, duplicates, false positives, time per
+    /// photo, landmarks on other people with and without the crowd rule). Needs
+    /// no network weights.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["real", "no_pose_model", "oracle", "occlude", "no_fit", "weights", "landmark_regressor"])]
+    pub people: Option<PathBuf>,
     /// The real-photo 3D benchmark: a folder with real3d.json (photos with
     /// motion-capture joints, written by tools/real3d/fetch.py); the whole pipeline
     /// runs on each photo and its 12 limb joints are scored against the truth,
@@ -97,8 +106,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(dir) = &args.real {
         return run_real(&args, dir);
     }
+    if let Some(dir) = &args.people {
+        return run_people(&args, dir);
+    }
     let Some(data) = args.data.clone() else {
-        anyhow::bail!("--data or --real is required");
+        anyhow::bail!("--data, --real or --people is required");
     };
     let weights = match &args.weights {
         Some(p) => p.clone(),
@@ -312,5 +324,60 @@ fn print_real(r: &RealReport) {
         share(o.fit),
         share(o.world),
         share(o.landmark_z)
+    );
+}
+
+fn run_people(args: &Args, dir: &std::path::Path) -> anyhow::Result<()> {
+    let opts = PeopleOptions {
+        data: dir.to_path_buf(),
+        pose: match &args.pose_model {
+            Some(d) => PoseModelChoice::Dir(d.clone()),
+            None => PoseModelChoice::Default,
+        },
+        limit: args.limit,
+    };
+    let pb = crate::cmd::args::counter_bar(0, "", "photos");
+    let mut cb = |done: u64, total: u64| {
+        pb.set_length(total);
+        pb.set_position(done);
+    };
+    let report = evaluate_people(&opts, &mut cb).map_err(crate::exit::train)?;
+    pb.finish_and_clear();
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_people(&report);
+    }
+    Ok(())
+}
+
+fn print_people(r: &PeopleReport) {
+    println!(
+        "{} group renders of {}: {} people scored ({} too hidden to score), {} returned",
+        r.photos, r.data, r.people, r.ignored, r.returned
+    );
+    println!(
+        "recall {:.3} ({} of {}), duplicates {}, false positives {}, precision {:.3}",
+        r.recall, r.found, r.people, r.duplicates, r.false_positives, r.precision
+    );
+    for k in &r.kinds {
+        println!(
+            "  {:<28} {:>5.3} ({} of {})",
+            k.kind, k.recall, k.found, k.people
+        );
+    }
+    let t = r.time;
+    println!(
+        "time per photo: mean {:.3} s, median {:.3} s, min {:.3} s, max {:.3} s (detector {:.0} ms, landmarks {:.0} ms)",
+        t.mean_s, t.median_s, t.min_s, t.max_s, t.detector_ms, t.landmarks_ms
+    );
+    let c = r.crowding;
+    println!(
+        "landmarks in view on another person: {} of {} without the crowd rule, {} of {} with it ({} on the person's own pixels hidden)",
+        c.on_others, c.in_view, c.on_others_crowd, c.in_view_crowd, c.own_hidden
+    );
+    println!(
+        "  of those on another person who was found too: {} without, {} with the crowd rule",
+        c.on_found_others, c.on_found_others_crowd
     );
 }

@@ -169,9 +169,7 @@ fn prepare_output(dir: &Path, overwrite: bool) -> anyhow::Result<()> {
     }
     if overwrite && dir.is_dir() {
         // Only our own files: shard folders, group photos and owner maps, indexes.
-        for e in
-            std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))?
-        {
+        for e in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
             let p = e?.path();
             let name = p
                 .file_name()

@@ -57,7 +57,10 @@ fn person(mask_x: (f32, f32), rest: (f32, f32), set: &[(usize, Landmark)]) -> Fo
         pose_score: 1.0,
         mask: densebody_pose::CropMask::from_logits(&logits, side, &roi),
     };
-    (p, PersonBox::new(mask_x.0 as f64, 0.0, (mask_x.1 - mask_x.0) as f64, 100.0))
+    (
+        p,
+        PersonBox::new(mask_x.0 as f64, 0.0, (mask_x.1 - mask_x.0) as f64, 100.0),
+    )
 }
 
 /// Person A (mask x 20..90) overlapping person B (mask x 80..160).
@@ -131,7 +134,10 @@ fn the_neighbour_who_sees_a_point_better_claims_it() {
 
 #[test]
 fn crowded_out_points_hold_nothing_in_the_fit() {
-    let people = pair(&[(15, lm(120.0, 50.0, 0.9)), (25, lm(50.0, 60.0, 0.2))], &[]);
+    let people = pair(
+        &[(15, lm(120.0, 50.0, 0.9)), (25, lm(50.0, 60.0, 0.2))],
+        &[],
+    );
     let p = &people[0].0;
     let v = landmark_views(&people, 0, W, H);
     let crop = CropBox {
@@ -151,7 +157,32 @@ fn crowded_out_points_hold_nothing_in_the_fit() {
     let mut kp = people::fit_keypoints(&p.landmarks, &v.seen, &v.in_view, &p.world, &crop);
     hide_crowded(&mut kp, &v.crowded);
     assert_eq!(kp.confidence[15], 0.0);
-    assert_eq!(kp.confidence[25], before.confidence[25], "own, unseen, on A");
+    assert_eq!(
+        kp.confidence[25], before.confidence[25],
+        "own, unseen, on A"
+    );
     let parts = people::parts_out_of_view(&v.in_view);
-    assert!(parts.contains(&18), "the forearm from the elbow is out: {parts:?}");
+    assert!(
+        parts.contains(&18),
+        "the forearm from the elbow is out: {parts:?}"
+    );
+}
+
+#[test]
+fn an_unseen_point_past_the_outline_inside_a_neighbours_box_is_theirs() {
+    // B's mask from x = 100 (faint where it meets A), B's box from `box_from`;
+    // A's wrist just past A's mask (its edge at x = 87.5), in view only through the reach.
+    let views = |visibility: f32, box_from: f64| {
+        let mut people = reaching(100.0, &[(15, lm(89.5, 50.0, visibility))], &[]);
+        people[1].1 = PersonBox::new(box_from, 0.0, 160.0 - box_from, 100.0);
+        assert!(
+            people::in_view(&people[0].0, W, H)[15],
+            "in view by the reach"
+        );
+        assert!(people[0].0.mask_at(89.5, 50.0) < 0.5 && people[1].0.mask_at(89.5, 50.0) < 0.5);
+        landmark_views(&people, 0, W, H)
+    };
+    assert!(views(0.2, 88.0).crowded[15], "unseen, in B's box");
+    assert!(!views(0.9, 88.0).crowded[15], "seen: A's");
+    assert!(!views(0.2, 95.0).crowded[15], "outside B's box");
 }

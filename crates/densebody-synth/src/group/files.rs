@@ -78,8 +78,7 @@ impl GroupWriter {
             )));
         }
         let (w, h) = (self.index.group.width, self.index.group.height);
-        if m.width != w || m.height != h || s.image.len() != w * h * 3 || s.owners.len() != w * h
-        {
+        if m.width != w || m.height != h || s.image.len() != w * h * 3 || s.owners.len() != w * h {
             return Err(SynthError::Config(format!(
                 "group render {i} is {}x{}, the set is {w}x{h}",
                 m.width, m.height
@@ -94,8 +93,8 @@ impl GroupWriter {
                 .map_err(|e| SynthError::invalid(&path, format!("PNG encode failed: {e}")))?;
             std::fs::write(&path, png).map_err(|e| SynthError::io(&path, e))?;
         }
-        let line = serde_json::to_string(m)
-            .map_err(|e| SynthError::Config(format!("metadata: {e}")))?;
+        let line =
+            serde_json::to_string(m).map_err(|e| SynthError::Config(format!("metadata: {e}")))?;
         writeln!(self.meta, "{line}")
             .map_err(|e| SynthError::io(self.dir.join("meta.jsonl.partial"), e))?;
         self.written += 1;
@@ -111,9 +110,7 @@ impl GroupWriter {
             )));
         }
         let partial = self.dir.join("meta.jsonl.partial");
-        self.meta
-            .flush()
-            .map_err(|e| SynthError::io(&partial, e))?;
+        self.meta.flush().map_err(|e| SynthError::io(&partial, e))?;
         let done = self.dir.join("meta.jsonl");
         std::fs::rename(&partial, &done).map_err(|e| SynthError::io(&done, e))?;
         let json = serde_json::to_vec_pretty(&self.index)
@@ -136,9 +133,8 @@ impl GroupReader {
     pub fn open(dir: &Path) -> Result<Self, SynthError> {
         let path = dir.join("index.json");
         let text = std::fs::read_to_string(&path).map_err(|e| SynthError::io(&path, e))?;
-        let index: GroupIndex = serde_json::from_str(&text).map_err(|e| {
-            SynthError::invalid(&path, format!("not a group set index: {e}"))
-        })?;
+        let index: GroupIndex = serde_json::from_str(&text)
+            .map_err(|e| SynthError::invalid(&path, format!("not a group set index: {e}")))?;
         if index.format != GROUP_FORMAT {
             return Err(SynthError::invalid(
                 &path,
@@ -205,7 +201,11 @@ impl GroupReader {
             if img.width() != w || img.height() != h {
                 return Err(SynthError::invalid(
                     &path,
-                    format!("image is {}x{}, expected {w}x{h}", img.width(), img.height()),
+                    format!(
+                        "image is {}x{}, expected {w}x{h}",
+                        img.width(),
+                        img.height()
+                    ),
                 ));
             }
             Ok(img)

@@ -1,7 +1,7 @@
 use super::*;
-use crate::shard::encode_png;
 use crate::config::SynthConfig;
 use crate::pose::PoseSources;
+use crate::shard::encode_png;
 use std::sync::Arc;
 
 fn synth() -> Synthesizer {
@@ -88,7 +88,10 @@ fn a_group_depends_only_on_its_key_and_its_truth_matches_its_owner_map() {
             if let Some(b) = p.box_visible {
                 // What shows lies within the whole body's box.
                 let f = p.box_full;
-                assert!(b[0] + 1.0 >= f[0] && b[0] + b[2] <= f[0] + f[2] + 1.0, "{b:?} {f:?}");
+                assert!(
+                    b[0] + 1.0 >= f[0] && b[0] + b[2] <= f[0] + f[2] + 1.0,
+                    "{b:?} {f:?}"
+                );
             }
         }
         assert!(x.owners.iter().all(|&o| o as usize <= m.people.len()));
@@ -110,7 +113,10 @@ fn the_nearer_person_hides_the_farther_one() {
         .unwrap();
     let (f, n) = (&x.meta.people[0], &x.meta.people[1]);
     assert!(n.depth < f.depth);
-    assert_eq!(n.visible_fraction, 1.0, "nobody is in front of the near one");
+    assert_eq!(
+        n.visible_fraction, 1.0,
+        "nobody is in front of the near one"
+    );
     assert!(f.visible_fraction < 0.9, "far: {}", f.visible_fraction);
     assert!(f.is_occluded() && !n.is_occluded());
     // Drawn in the other order, the depth test gives the same picture.
@@ -119,11 +125,7 @@ fn the_nearer_person_hides_the_farther_one() {
     let y = s
         .render_group(scene, &g, &camera, &[near, far], &mut ws)
         .unwrap();
-    let swapped: Vec<u8> = y
-        .owners
-        .iter()
-        .map(|&o| [0, 2, 1][o as usize])
-        .collect();
+    let swapped: Vec<u8> = y.owners.iter().map(|&o| [0, 2, 1][o as usize]).collect();
     assert_eq!(swapped, x.owners);
 }
 
@@ -137,8 +139,7 @@ fn turning_a_person_round_turns_them_away_and_the_frame_cuts_people_off() {
             .iter()
             .map(|&h| {
                 let p = place(s.sample_body(key(j)).unwrap(), h, [0.0, -4.0], key(j));
-                let joints: Vec<[f32; 3]> =
-                    p.joints.iter().map(|&v| camera.to_camera(v)).collect();
+                let joints: Vec<[f32; 3]> = p.joints.iter().map(|&v| camera.to_camera(v)).collect();
                 faces_away(&joints, &camera)
             })
             .collect();
@@ -151,7 +152,11 @@ fn turning_a_person_round_turns_them_away_and_the_frame_cuts_people_off() {
         .render_group(key(0), &g, &camera, &[edge, mid], &mut Workspace::default())
         .unwrap();
     let (e, m) = (&x.meta.people[0], &x.meta.people[1]);
-    assert!(e.is_cut_off() && e.in_frame_fraction > 0.1, "{}", e.in_frame_fraction);
+    assert!(
+        e.is_cut_off() && e.in_frame_fraction > 0.1,
+        "{}",
+        e.in_frame_fraction
+    );
     assert!(!m.is_cut_off(), "{}", m.in_frame_fraction);
     // Feet on the floor: the lowest joint projects below the pelvis.
     assert!(m.joints_2d.iter().any(|j| j[1] > m.joints_2d[0][1]));
@@ -184,7 +189,10 @@ fn a_set_reads_back_and_bad_use_and_files_are_refused() {
     let mut w = GroupWriter::create(dir.path(), index.clone()).unwrap();
     assert!(w.push(&renders[1]).is_err(), "out of order");
     w.push(&renders[0]).unwrap();
-    assert!(GroupReader::open(dir.path()).is_err(), "no index before finish");
+    assert!(
+        GroupReader::open(dir.path()).is_err(),
+        "no index before finish"
+    );
     let short = GroupWriter::create(dir.path(), index.clone()).unwrap();
     assert!(short.finish().is_err(), "fewer than announced");
     let mut w = GroupWriter::create(dir.path(), index).unwrap();
