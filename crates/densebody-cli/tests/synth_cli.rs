@@ -306,3 +306,84 @@ fn evidence_files_hold_the_training_draws() {
     assert!(String::from_utf8_lossy(&r.stderr).contains("landmark"));
     assert!(!bad.join("index.json").exists());
 }
+
+/// `--people`: a group set, the same for any job count, replacing a single-person
+/// set with --overwrite, scored by `eval --people`; bad ranges and sizes refused.
+#[test]
+fn group_sets_are_deterministic_and_eval_people_scores_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    let group = |dir: &Path, jobs: &str, extra: &[&str]| {
+        let mut args = vec![
+            "-o",
+            dir.to_str().unwrap(),
+            "--count",
+            "2",
+            "--seed",
+            "4",
+            "--split",
+            "test",
+            "--people",
+            "2..3",
+            "--width",
+            "480",
+            "--height",
+            "320",
+            "--jobs",
+            jobs,
+            "--procedural-only",
+        ];
+        args.extend_from_slice(extra);
+        run(&args)
+    };
+    // A single-person set first: --overwrite replaces it whole.
+    assert!(run(&["-o", a.to_str().unwrap(), "--count", "1", "--resolution", "32"])
+        .status
+        .success());
+    assert_eq!(group(&a, "1", &[]).status.code(), Some(2), "not without --overwrite");
+    let o = group(&a, "1", &["--overwrite"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!a.join("shard-00000").exists(), "the old shards are gone");
+    assert!(group(&b, "2", &[]).status.success());
+    assert_eq!(files(&a), files(&b));
+    let index: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(a.join("index.json")).unwrap()).unwrap();
+    assert_eq!(index["format"], "densebody-groups/1");
+    assert_eq!(index["group"]["width"], 480);
+    let r = densebody_synth::group::GroupReader::open(&a).unwrap();
+    let people: usize = (0..2).map(|i| r.get(i).unwrap().meta.people.len()).sum();
+    assert!((4..=6).contains(&people), "{people}");
+
+    let o = Command::new(env!("CARGO_BIN_EXE_densebody"))
+        .args(["eval", "--people", a.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(report["photos"], 2);
+    let scored = report["people"].as_u64().unwrap() + report["ignored"].as_u64().unwrap();
+    assert_eq!(scored, people as u64);
+    let recall = report["recall"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&recall), "{recall}");
+    assert_eq!(report["kinds"].as_array().unwrap().len(), 6);
+    let o = Command::new(env!("CARGO_BIN_EXE_densebody"))
+        .args(["eval", "--people", tmp.path().join("none").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("none"));
+
+    let c = tmp.path().join("c");
+    for bad in [
+        vec!["--people", "0..2"],
+        vec!["--people", "4..2"],
+        vec!["--people", "2", "--width", "16"],
+        vec!["--width", "480"],
+        vec!["--people", "2", "--preview"],
+    ] {
+        let mut args = vec!["-o", c.to_str().unwrap(), "--count", "1"];
+        args.extend_from_slice(&bad);
+        assert_eq!(run(&args).status.code(), Some(2), "{bad:?}");
+    }
+    assert!(!c.join("index.json").exists());
+}

@@ -44,6 +44,8 @@ pub mod preview;
 mod reconstruct;
 mod shared_model;
 pub mod staging;
+#[cfg(test)]
+mod test_person;
 mod to_files;
 
 pub use error::{ErrorKind, PipelineError, Result};

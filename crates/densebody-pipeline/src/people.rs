@@ -455,18 +455,7 @@ mod tests {
         let logits: Vec<f32> = (0..side * side)
             .map(|i| if i / side < side / 2 { 10.0 } else { -10.0 })
             .collect();
-        Person {
-            detection: densebody_pose::Detection {
-                score: 1.0,
-                bbox: [0.0, 0.0, 100.0, 100.0],
-                keypoints: [[0.0; 2]; 4],
-                roi,
-            },
-            landmarks,
-            world: vec![[0.0; 3]; NUM_LANDMARKS],
-            pose_score: 1.0,
-            mask: densebody_pose::CropMask::from_logits(&logits, side, &roi),
-        }
+        crate::test_person::person(landmarks, roi, &logits, side)
     }
 
     #[test]

@@ -259,6 +259,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.count == 0 {
         return Err(usage("--count must be at least 1"));
     }
+    let group = match &args.people {
+        Some(people) => {
+            let group = GroupConfig {
+                width: args.width,
+                height: args.height,
+                people: people.parse().map_err(usage)?,
+            };
+            group.validate().map_err(usage)?;
+            Some(group)
+        }
+        None => None,
+    };
     let config = SynthConfig {
         resolution: args.resolution,
         map_resolution: args.map_resolution.unwrap_or(args.resolution),
@@ -309,13 +321,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .clone()
         .ok_or_else(|| usage("-o DIR is required"))?;
     prepare_output(&dir, args.overwrite)?;
-    if let Some(people) = &args.people {
-        let group = GroupConfig {
-            width: args.width,
-            height: args.height,
-            people: people.parse().map_err(usage)?,
-        };
-        group.validate().map_err(usage)?;
+    if let Some(group) = group {
         let index = GroupIndex {
             format: String::new(),
             model: model.name.clone(),

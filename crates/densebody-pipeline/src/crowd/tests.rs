@@ -45,18 +45,7 @@ fn person(mask_x: (f32, f32), rest: (f32, f32), set: &[(usize, Landmark)]) -> Fo
     for &(i, l) in set {
         landmarks[i] = l;
     }
-    let p = Person {
-        detection: densebody_pose::Detection {
-            score: 1.0,
-            bbox: [0.0, 0.0, 200.0, 100.0],
-            keypoints: [[0.0; 2]; 4],
-            roi,
-        },
-        landmarks,
-        world: vec![[0.0; 3]; NUM_LANDMARKS],
-        pose_score: 1.0,
-        mask: densebody_pose::CropMask::from_logits(&logits, side, &roi),
-    };
+    let p = crate::test_person::person(landmarks, roi, &logits, side);
     (
         p,
         PersonBox::new(mask_x.0 as f64, 0.0, (mask_x.1 - mask_x.0) as f64, 100.0),
