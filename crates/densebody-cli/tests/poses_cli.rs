@@ -70,19 +70,81 @@ fn lift_coco_writes_a_corpus_synth_reads_and_refuses_bad_input() {
         s(&out),
     ])
     .expect(0, &[]);
+    // The contact sheet: the three lifted poses, front and side, in one row.
+    let sheet = tmp.join("sheet.png");
+    let r = run(&["poses", "sheet", s(&out), "-o", s(&sheet), "--tile", "64"]);
+    r.expect(0, &[]);
+    assert!(r.stdout.contains("3 of 3 train poses"), "{}", r.stdout);
+    let img = image::open(&sheet).expect("sheet png").to_rgb8();
+    assert_eq!(img.height(), 64, "one row of 64 px tiles");
+    assert!(img.width() > 3 * 64, "three tiles, each with its side view");
+    // The bodies are drawn: the tiles are not their plain background.
+    let plain = img.pixels().filter(|p| p.0 == [200, 200, 200]).count();
+    assert!(plain < (img.width() * img.height()) as usize * 9 / 10);
+    run(&[
+        "poses",
+        "sheet",
+        s(&out),
+        "-o",
+        s(&tmp.join("v.png")),
+        "--split",
+        "test",
+    ])
+    .expect(BAD_INPUT, &["manifest.json", "no clips of the test split"]);
+    run(&[
+        "poses",
+        "sheet",
+        s(&tmp.join("nope")),
+        "-o",
+        s(&tmp.join("n.png")),
+    ])
+    .expect(BAD_INPUT, &["nope", "no such folder"]);
+    run(&[
+        "poses",
+        "sheet",
+        s(&out),
+        "-o",
+        s(&tmp.join("z.png")),
+        "--count",
+        "0",
+    ])
+    .expect(USAGE, &["count >= 1"]);
+    assert!(!tmp.join("v.png").exists() && !tmp.join("z.png").exists());
     // Training draws the corpus's train clips too, and records it in the recipe.
     let run_dir = tmp.join("run");
     run(&[
-        "train", "--on-the-fly", "--pose-corpus", s(&out), "--steps", "1", "--batch", "1",
-        "--resolution", "32", "--eval-samples", "1", "--run-dir", s(&run_dir), "--out",
+        "train",
+        "--on-the-fly",
+        "--pose-corpus",
+        s(&out),
+        "--steps",
+        "1",
+        "--batch",
+        "1",
+        "--resolution",
+        "32",
+        "--eval-samples",
+        "1",
+        "--run-dir",
+        s(&run_dir),
+        "--out",
         s(&run_dir.join("w.safetensors")),
     ])
     .expect(0, &[]);
     let log = std::fs::read_to_string(run_dir.join("train.jsonl")).expect("log");
     assert!(!log.is_empty());
     run(&[
-        "train", "--on-the-fly", "--pose-corpus", s(&tmp.join("nope")), "--steps", "1",
-        "--resolution", "32", "--run-dir", s(&tmp.join("run2")), "--out",
+        "train",
+        "--on-the-fly",
+        "--pose-corpus",
+        s(&tmp.join("nope")),
+        "--steps",
+        "1",
+        "--resolution",
+        "32",
+        "--run-dir",
+        s(&tmp.join("run2")),
+        "--out",
         s(&tmp.join("run2/w.safetensors")),
     ])
     .expect(BAD_INPUT, &["nope", "no such folder"]);

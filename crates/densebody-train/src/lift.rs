@@ -20,7 +20,9 @@ use nalgebra::{Matrix3, Vector3};
 use crate::TrainError;
 
 pub mod corpus;
+pub mod sheet;
 pub use corpus::{lift_labels, LiftSummary};
+pub use sheet::{pose_sheet, write_pose_sheet, SheetOptions};
 
 /// Joints per COCO person.
 pub const COCO_JOINTS: usize = 17;

@@ -1,5 +1,5 @@
 //! `densebody poses`: pose-corpus tools; `lift-coco` lifts COCO's real 2D poses to
-//! 3D poses of the fitting rig (docs/poses.md).
+//! 3D poses of the fitting rig, `sheet` draws a corpus's poses (docs/poses.md).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -7,14 +7,17 @@ use std::time::Instant;
 
 use densebody_fit::{FitModel, LandmarkRegressor, PosePrior};
 use densebody_pipeline::{guided_options, POSE_PRIOR_FILE, REGRESSOR_FILE};
-use densebody_train::lift::{lift_labels, LiftOptions, Lifter};
+use densebody_synth::clips::load_corpus;
+use densebody_synth::Split;
+use densebody_train::lift::{lift_labels, write_pose_sheet, LiftOptions, Lifter, SheetOptions};
 
 use crate::exit::{self, bad_input, usage};
 
 const EXAMPLE: &str = "Examples:
   tools/poses/fetch_coco.sh                        # fetches the labels, then runs:
   densebody poses lift-coco data/poses/coco_labels -o data/poses/coco
-  densebody poses lift-coco data/poses/coco_labels -o /tmp/coco_try --limit 200";
+  densebody poses lift-coco data/poses/coco_labels -o /tmp/coco_try --limit 200
+  densebody poses sheet data/poses/coco -o coco_sheet.png      # 24 poses, front and side";
 
 /// Arguments of `densebody poses`.
 #[derive(clap::Args)]
@@ -30,6 +33,31 @@ enum Cmd {
     /// keypoint fit and write them as a pose corpus for `synth --pose-corpus`.
     #[command(after_help = EXAMPLE)]
     LiftCoco(LiftArgs),
+    /// Draw a contact sheet of a pose corpus: evenly spaced poses of one split, each
+    /// as the posed body from the front and from the side.
+    #[command(after_help = EXAMPLE)]
+    Sheet(SheetArgs),
+}
+
+#[derive(clap::Args)]
+struct SheetArgs {
+    /// A pose-corpus folder (manifest.json; `poses lift-coco` or tools/poses/fetch_cmu.sh).
+    corpus: PathBuf,
+    /// The PNG to write.
+    #[arg(short, long, value_name = "PNG")]
+    output: PathBuf,
+    /// The corpus split drawn from.
+    #[arg(long, default_value = "train", value_parser = ["train", "test"])]
+    split: String,
+    /// Poses shown.
+    #[arg(long, default_value_t = SheetOptions::default().count)]
+    count: usize,
+    /// Tiles per row.
+    #[arg(long, default_value_t = SheetOptions::default().columns)]
+    columns: usize,
+    /// Side of each pose's front view, pixels.
+    #[arg(long, default_value_t = SheetOptions::default().tile)]
+    tile: u32,
 }
 
 #[derive(clap::Args)]
@@ -68,7 +96,32 @@ struct LiftArgs {
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.cmd {
         Cmd::LiftCoco(a) => lift_coco(a),
+        Cmd::Sheet(a) => sheet(a),
     }
+}
+
+fn sheet(a: SheetArgs) -> anyhow::Result<()> {
+    let opts = SheetOptions {
+        count: a.count,
+        columns: a.columns,
+        tile: a.tile,
+    };
+    if !a.corpus.is_dir() {
+        return Err(bad_input(format!("{}: no such folder", a.corpus.display())));
+    }
+    let split: Split = a.split.parse().map_err(usage)?;
+    let model = super::args::load_body(None)?;
+    let clips = load_corpus(&a.corpus, &model, split).map_err(bad_input)?;
+    write_pose_sheet(&model, &clips, &opts, &a.output).map_err(exit::train)?;
+    let frames: usize = clips.iter().map(|c| c.frames.len()).sum();
+    println!(
+        "{}: {} of {frames} {} poses of {}",
+        a.output.display(),
+        frames.min(opts.count),
+        a.split,
+        a.corpus.display()
+    );
+    Ok(())
 }
 
 fn pose_dir(given: Option<&Path>) -> anyhow::Result<PathBuf> {
