@@ -177,5 +177,18 @@ fn lift_coco_writes_a_corpus_synth_reads_and_refuses_bad_input() {
         "40",
     ])
     .expect(USAGE, &["min_labelled"]);
+    let bad_prior = tmp.join("prior.safetensors");
+    write(&bad_prior, b"not a prior");
+    run(&[
+        "poses",
+        "lift-coco",
+        s(&labels),
+        "-o",
+        s(&tmp.join("o5")),
+        "--prior",
+        s(&bad_prior),
+    ])
+    .expect(BAD_INPUT, &["prior.safetensors"]);
+    assert!(!tmp.join("o5").exists());
     let _ = std::fs::remove_dir_all(&tmp);
 }

@@ -339,6 +339,16 @@ impl<'a> Lifter<'a> {
         &self.opts
     }
 
+    /// What the lifts depend on besides the options: the pose prior's own
+    /// description (what it was learned from), or "none". Parts and the manifest
+    /// record it, so lifts made with another prior are never mixed.
+    pub fn prior_source(&self) -> String {
+        self.fit
+            .pose_prior
+            .as_ref()
+            .map_or_else(|| "none".to_string(), |p| p.source().to_string())
+    }
+
     /// Whether `p` has the joints a lift needs.
     pub fn usable(&self, p: &CocoPerson) -> Result<(), Reject> {
         if p.num_labelled() < self.opts.min_labelled {

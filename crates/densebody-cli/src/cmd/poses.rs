@@ -85,6 +85,11 @@ struct LiftArgs {
     /// model folder).
     #[arg(long, value_name = "DIR")]
     pose_model: Option<PathBuf>,
+    /// The pose prior of the fit (default: the pose model folder's). A prior learned
+    /// on the CMU corpus lifts mocap-like poses with half the depth error of the
+    /// shipped one (docs/poses.md).
+    #[arg(long, value_name = "FILE")]
+    prior: Option<PathBuf>,
     /// Worker threads (0: all cores).
     #[arg(long, default_value_t = 0)]
     jobs: usize,
@@ -155,7 +160,8 @@ fn lift_coco(a: LiftArgs) -> anyhow::Result<()> {
     let model = super::args::load_body(None)?;
     let fm = FitModel::new(&model).map_err(bad_input)?;
     let reg = LandmarkRegressor::load(&dir.join(REGRESSOR_FILE), &model).map_err(bad_input)?;
-    let prior = PosePrior::load(&dir.join(POSE_PRIOR_FILE), &fm).map_err(bad_input)?;
+    let prior_path = a.prior.unwrap_or_else(|| dir.join(POSE_PRIOR_FILE));
+    let prior = PosePrior::load(&prior_path, &fm).map_err(bad_input)?;
     let lifter = Lifter::new(
         &model,
         &fm,

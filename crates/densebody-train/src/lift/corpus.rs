@@ -152,14 +152,15 @@ pub fn lift_labels(
     let parts = parts_dir(out);
     std::fs::create_dir_all(&parts).map_err(|e| write_err(&parts, e))?;
     let opts_path = parts.join("options.json");
-    let opts_json = serde_json::to_vec_pretty(lifter.options())
-        .map_err(|e| TrainError::Options(e.to_string()))?;
+    let run = json!({"options": lifter.options(), "prior": lifter.prior_source()});
+    let opts_json =
+        serde_json::to_vec_pretty(&run).map_err(|e| TrainError::Options(e.to_string()))?;
     match std::fs::read(&opts_path) {
         Ok(old) if old != opts_json => {
             return Err(TrainError::input(
                 &opts_path,
                 format!(
-                    "{} holds parts made with other options; remove {} to start again",
+                    "{} holds parts made with other options or another pose prior; remove {} to start again",
                     opts_path.display(),
                     parts.display()
                 ),
@@ -249,6 +250,7 @@ fn write_corpus(
         "format": densebody_synth::clips::CORPUS_FORMAT,
         "what": "COCO 2017 person keypoints (2D) lifted to 3D poses of the fitting rig by the keypoint fit",
         "options": lifter.options(),
+        "prior": lifter.prior_source(),
         "counts": summary.splits,
         "clips": clips,
     });

@@ -342,6 +342,25 @@ fn label_folders_become_a_pose_corpus_that_synth_reads_and_runs_resume() {
             e.contains("coco.parts") && e.contains("other options"),
             "{e}"
         );
+        // So are parts made with another pose prior (here none), the options alike.
+        let unguided = GuidedOptions {
+            pose_prior: None,
+            ..lifter.fit.clone()
+        };
+        let l3 = Lifter::new(
+            model,
+            lifter.fm,
+            lifter.reg,
+            unguided,
+            LiftOptions::default(),
+        )
+        .unwrap();
+        assert_eq!(l3.prior_source(), "none");
+        assert_ne!(lifter.prior_source(), "none");
+        let e = lift_labels(&l3, &labels, &out, None, &|_, _| {})
+            .expect_err("prior differs")
+            .to_string();
+        assert!(e.contains("another pose prior"), "{e}");
 
         // A broken label file fails the run, naming it; the corpus stays as it was.
         std::fs::remove_dir_all(corpus::parts_dir(&out)).unwrap();
