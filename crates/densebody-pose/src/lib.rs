@@ -40,10 +40,10 @@ pub use movenet::{
     MIN_KEYPOINT_SCORE, MOVENET_GRID, MOVENET_INPUT, MOVENET_KEYPOINTS, MOVENET_PEOPLE,
 };
 pub use multi::{
-    group_regions, mask_overlap, plausible, same_person, same_region, turn_checked, windows,
-    Candidate, DetectOptions, Search, Source, Verdict, Window, MAX_WINDOW_ASPECT, MAX_WINDOW_TALL,
-    MIN_CROP_EXTENT, SAME_MASK_OVERLAP, SAME_REGION_DISTANCE, SAME_REGION_SCALE,
-    SAME_TORSO_DISTANCE, TURN_DISAGREEMENT,
+    group_regions, mask_overlap, movenet_windows, plausible, same_person, same_region,
+    turn_checked, windows, Candidate, DetectOptions, Search, Source, Verdict, Window,
+    MAX_WINDOW_ASPECT, MAX_WINDOW_TALL, MIN_CROP_EXTENT, SAME_MASK_OVERLAP, SAME_REGION_DISTANCE,
+    SAME_REGION_SCALE, SAME_TORSO_DISTANCE, TURN_DISAGREEMENT,
 };
 pub use paths::{DETECTOR_FILE, LANDMARK_FILE, MOVENET_FILE, POSE_DIR_ENV};
 pub use pose::{PoseModel, MIN_POSE_SCORE};

@@ -27,12 +27,15 @@ pub const MOVENET_KEYPOINTS: usize = 17;
 
 /// The original graph's constants (fp16 values in the TF.js file, here exact).
 /// A centre-heatmap cell is a peak when it is within this of its 5x5 maximum.
+#[allow(clippy::excessive_precision)] // the fp16 value written out exactly
 const PEAK_TOLERANCE: f32 = 1.013_278_961_181_640_6e-6;
 const PEAK_WINDOW: usize = 5;
 /// The keypoint search weighs the heatmap by exp(-d² / (grid * this)), d the
 /// distance (cells) to the keypoint regressed from the centre.
+#[allow(clippy::excessive_precision)]
 const SPREAD: f32 = 0.300_048_828_125;
 /// Keypoints scoring above this count towards the person's score.
+#[allow(clippy::excessive_precision)]
 const COUNTED_KEYPOINT: f32 = 0.126_953_125;
 
 /// The COCO keypoints this module uses.
@@ -366,7 +369,8 @@ pub fn movenet_roi(p: &MovenetPerson, min_score: f32) -> Option<Roi> {
                 })
                 .unwrap_or([0.0, -1.0]);
             let torso = (width * TORSO_PER_SHOULDER_WIDTH).max(neck * TORSO_PER_NECK);
-            if !(torso > 0.0) {
+            // NaN too.
+            if torso.is_nan() || torso <= 0.0 {
                 return None;
             }
             ([s[0] - up[0] * torso, s[1] - up[1] * torso], up)

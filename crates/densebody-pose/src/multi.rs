@@ -58,6 +58,9 @@ pub struct DetectOptions {
     pub movenet: bool,
     /// A MoveNet person's score must reach this to be a candidate.
     pub min_movenet_score: f32,
+    /// MoveNet runs on this many windows at most besides the whole photo
+    /// ([`movenet_windows`]): 0 runs it on the whole photo only.
+    pub movenet_windows: usize,
 }
 
 /// Crop orientations further apart than this (radians) are a disagreement
@@ -106,7 +109,8 @@ impl Default for DetectOptions {
             max_windows: 12,
             turn_check: true,
             movenet: true,
-            min_movenet_score: 0.2,
+            min_movenet_score: 0.1,
+            movenet_windows: 10,
         }
     }
 }
@@ -279,7 +283,7 @@ pub struct Search {
     pub windows: Vec<Window>,
     /// BlazePose detector runs.
     pub detector_runs: usize,
-    /// MoveNet runs (0 or 1).
+    /// MoveNet runs (0 without MoveNet; the whole photo and each window).
     pub movenet_runs: usize,
     pub landmark_runs: usize,
     /// Wall time in the detector stage (cropping, inference, decoding), ms.
@@ -731,6 +735,7 @@ impl PoseModel {
 }
 
 mod movenet_stage;
+pub use movenet_stage::movenet_windows;
 #[cfg(test)]
 mod tests;
 

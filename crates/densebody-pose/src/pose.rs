@@ -108,7 +108,18 @@ impl PoseModel {
         &self,
         photo: &RgbImage,
     ) -> Result<Option<Vec<MovenetPerson>>, PoseError> {
-        let Some(out) = self.movenet_outputs(photo)? else {
+        let (w, h) = photo.dimensions();
+        self.movenet_people_in(photo, Roi::letterbox(w, h))
+    }
+
+    /// MoveNet on the square `region` of the photo (upright; the part outside
+    /// the photo black, as the letterbox): its six people in photo pixels.
+    pub fn movenet_people_in(
+        &self,
+        photo: &RgbImage,
+        region: Roi,
+    ) -> Result<Option<Vec<MovenetPerson>>, PoseError> {
+        let Some(out) = self.movenet_outputs_in(photo, region)? else {
             return Ok(None);
         };
         let [center, keypoint_heatmap, keypoint_regression, keypoint_offset, box_scale, box_offset] =
@@ -128,8 +139,7 @@ impl PoseModel {
             box_scale,
             box_offset,
         };
-        let (w, h) = photo.dimensions();
-        let to_photo = Roi::letterbox(w, h).crop_transform(MOVENET_INPUT);
+        let to_photo = region.crop_transform(MOVENET_INPUT);
         Ok(Some(
             decode_movenet(&heads)?
                 .iter()
@@ -142,6 +152,16 @@ impl PoseModel {
     /// [`MovenetHeads::OUTPUTS`] order), before [`decode_movenet`]; `Ok(None)`
     /// when MoveNet is not loaded.
     pub fn movenet_outputs(&self, photo: &RgbImage) -> Result<Option<Vec<Vec<f32>>>, PoseError> {
+        let (w, h) = photo.dimensions();
+        self.movenet_outputs_in(photo, Roi::letterbox(w, h))
+    }
+
+    /// [`PoseModel::movenet_outputs`] on the square `region` of the photo.
+    pub fn movenet_outputs_in(
+        &self,
+        photo: &RgbImage,
+        region: Roi,
+    ) -> Result<Option<Vec<Vec<f32>>>, PoseError> {
         let Some(net) = &self.movenet else {
             return Ok(None);
         };
@@ -153,11 +173,17 @@ impl PoseModel {
                 problem: "the photo is empty".into(),
             });
         }
-        let letterbox = Roi::letterbox(w, h);
+        if !region.is_finite() || region.size <= 0.0 {
+            return Err(PoseError::BadPhoto {
+                width: w,
+                height: h,
+                problem: format!("MoveNet region {region:?} is empty or not finite"),
+            });
+        }
         let input = to_tensor(
             &warp_fixed(
                 photo,
-                &letterbox.crop_homography(MOVENET_INPUT),
+                &region.crop_homography(MOVENET_INPUT),
                 MOVENET_INPUT,
                 Border::Zero,
             ),

@@ -8,8 +8,8 @@
 //! own render); nothing derived is stored.
 
 use densebody_pose::{
-    DetectOptions, PoseError, PoseModel, Source, Verdict, DETECTOR_FILE, LANDMARK_FILE,
-    MOVENET_FILE, MOVENET_INPUT, MOVENET_KEYPOINTS,
+    movenet_windows, DetectOptions, PoseError, PoseModel, Source, Verdict, DETECTOR_FILE,
+    LANDMARK_FILE, MOVENET_FILE, MOVENET_INPUT, MOVENET_KEYPOINTS,
 };
 use image::RgbImage;
 use std::path::{Path, PathBuf};
@@ -129,7 +129,12 @@ fn movenet_finds_a_person_cut_off_by_the_frame() {
     assert_eq!(before.movenet_runs, 0);
     let s = model.search(&img, &DetectOptions::default()).expect("runs");
     assert_eq!(s.people.len(), 1, "{:#?}", s.candidates);
-    assert_eq!(s.movenet_runs, 1);
+    let windows = movenet_windows(
+        img.width(),
+        img.height(),
+        DetectOptions::default().movenet_windows,
+    );
+    assert_eq!(s.movenet_runs, 1 + windows.len());
     let found: Vec<_> = s
         .candidates
         .iter()
@@ -160,7 +165,12 @@ fn photos_without_people_stay_empty_with_movenet() {
         let img = photo(&data(name));
         let s = model.search(&img, &DetectOptions::default()).expect("runs");
         assert!(s.people.is_empty(), "{name}: {:#?}", s.candidates);
-        assert_eq!(s.movenet_runs, 1, "{name}");
+        let windows = movenet_windows(
+            img.width(),
+            img.height(),
+            DetectOptions::default().movenet_windows,
+        );
+        assert_eq!(s.movenet_runs, 1 + windows.len(), "{name}");
         // Even with every MoveNet person a candidate, the landmark checks
         // refuse them.
         let eager = DetectOptions {

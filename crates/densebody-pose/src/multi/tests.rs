@@ -368,3 +368,35 @@ fn the_turned_run_wins_only_where_it_disagrees_and_scores_higher() {
     );
     assert!(turn_checked(Vec::new(), &turned).is_empty());
 }
+
+#[test]
+fn movenet_windows_cover_a_wide_photo_at_two_scales() {
+    let ws = super::movenet_windows(960, 640, 10);
+    // Two squares of the photo's height, then a 4 x 2 grid of 0.6 of it.
+    let sides: Vec<f32> = ws.iter().map(|r| r.size).collect();
+    assert_eq!(sides[..2], [640.0, 640.0]);
+    assert!(sides[2..].iter().all(|&s| (s - 384.0).abs() < 1e-3));
+    assert_eq!(ws.len(), 10);
+    for r in &ws {
+        assert_eq!(r.rotation, 0.0);
+        let h = 0.5 * r.size;
+        assert!(r.cx - h >= -1e-3 && r.cx + h <= 960.0 + 1e-3, "{r:?}");
+        assert!(r.cy - h >= -1e-3 && r.cy + h <= 640.0 + 1e-3, "{r:?}");
+    }
+    // Every point of the photo lies in a window of each level.
+    for (x, y) in [(0.0, 0.0), (959.0, 639.0), (480.0, 320.0), (700.0, 10.0)] {
+        for level in [&ws[..2], &ws[2..]] {
+            assert!(level
+                .iter()
+                .any(|r| (x - r.cx).abs() <= 0.5 * r.size && (y - r.cy).abs() <= 0.5 * r.size));
+        }
+    }
+    // A level that does not fit the budget is left out, with every finer one.
+    assert_eq!(super::movenet_windows(960, 640, 9).len(), 2);
+    assert!(super::movenet_windows(960, 640, 1).is_empty());
+    // A square photo's first level would be the letterbox itself.
+    let sq = super::movenet_windows(512, 512, 10);
+    assert_eq!(sq.len(), 4);
+    assert!(sq.iter().all(|r| r.size < 512.0));
+    assert!(super::movenet_windows(0, 10, 10).is_empty());
+}
