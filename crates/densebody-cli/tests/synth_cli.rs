@@ -337,10 +337,21 @@ fn group_sets_are_deterministic_and_eval_people_scores_them() {
         run(&args)
     };
     // A single-person set first: --overwrite replaces it whole.
-    assert!(run(&["-o", a.to_str().unwrap(), "--count", "1", "--resolution", "32"])
-        .status
-        .success());
-    assert_eq!(group(&a, "1", &[]).status.code(), Some(2), "not without --overwrite");
+    assert!(run(&[
+        "-o",
+        a.to_str().unwrap(),
+        "--count",
+        "1",
+        "--resolution",
+        "32"
+    ])
+    .status
+    .success());
+    assert_eq!(
+        group(&a, "1", &[]).status.code(),
+        Some(2),
+        "not without --overwrite"
+    );
     let o = group(&a, "1", &["--overwrite"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(!a.join("shard-00000").exists(), "the old shards are gone");
@@ -367,7 +378,11 @@ fn group_sets_are_deterministic_and_eval_people_scores_them() {
     assert!((0.0..=1.0).contains(&recall), "{recall}");
     assert_eq!(report["kinds"].as_array().unwrap().len(), 6);
     let o = Command::new(env!("CARGO_BIN_EXE_densebody"))
-        .args(["eval", "--people", tmp.path().join("none").to_str().unwrap()])
+        .args([
+            "eval",
+            "--people",
+            tmp.path().join("none").to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(3));

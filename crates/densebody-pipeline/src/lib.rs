@@ -133,8 +133,10 @@ pub fn find_people(
         })?;
     let times = StageTimes {
         detector_ms: search.detector_ms,
+        movenet_ms: search.movenet_ms,
         landmarks_ms: search.landmark_ms,
         detector_runs: search.detector_runs,
+        movenet_runs: search.movenet_runs,
         landmark_runs: search.landmark_runs,
         ..StageTimes::default()
     };

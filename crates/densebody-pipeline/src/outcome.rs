@@ -66,6 +66,9 @@ pub struct StageTimes {
     pub decode_ms: f64,
     /// The person detector (every window searched).
     pub detector_ms: f64,
+    /// The second person detector, MoveNet MultiPose (the whole photo and its
+    /// windows), when its file is in the pose model's folder.
+    pub movenet_ms: f64,
     /// The landmark model (every candidate confirmed).
     pub landmarks_ms: f64,
     /// Cropping, input encoding and the network passes (framing and flip views
@@ -81,16 +84,19 @@ pub struct StageTimes {
     pub preview_ms: f64,
     /// Detector runs (the whole photo and each window searched).
     pub detector_runs: usize,
+    /// MoveNet runs (the whole photo and each of its windows).
+    pub movenet_runs: usize,
     /// Landmark-model runs (each candidate person).
     pub landmark_runs: usize,
 }
 
 impl StageTimes {
     /// The stages as (name, ms), in pipeline order.
-    pub fn stages(&self) -> [(&'static str, f64); 8] {
+    pub fn stages(&self) -> [(&'static str, f64); 9] {
         [
             ("decode", self.decode_ms),
             ("detector", self.detector_ms),
+            ("movenet", self.movenet_ms),
             ("landmarks", self.landmarks_ms),
             ("network", self.network_ms),
             ("resample", self.resample_ms),

@@ -26,6 +26,10 @@ pub const SEEN: f32 = 0.5;
 /// Mask probability taken as the person.
 const MASK_THRESHOLD: f32 = 0.5;
 
+/// How far past the seen landmarks (a fraction of their larger extent) the mask
+/// still widens the box.
+pub const BOX_MASK_REACH: f64 = 0.2;
+
 /// Grid steps per side when the mask's extent is read from the photo.
 const MASK_GRID: usize = 128;
 
@@ -192,45 +196,65 @@ pub fn body_box(person: &Person, width: u32, height: u32) -> Option<PersonBox> {
     let seen = seen(person, width, height);
     // The extent as x0, y0, x1, y1.
     let mut ext: Option<[f64; 4]> = None;
-    let mut add = |x: f64, y: f64| {
-        ext = Some(match ext {
-            None => [x, y, x, y],
-            Some([x0, y0, x1, y1]) => [x0.min(x), y0.min(y), x1.max(x), y1.max(y)],
-        });
-    };
     for (l, s) in person.landmarks.iter().zip(seen) {
         if s {
-            add(f64::from(l.x), f64::from(l.y));
+            grow(&mut ext, f64::from(l.x), f64::from(l.y));
         }
     }
-    // The mask, read on a grid over the landmark crop's bounding box.
+    // The mask, read on a grid over the landmark crop's bounding box, no further
+    // than BOX_MASK_REACH from the seen landmarks: the landmark model segments
+    // everyone in its crop, and a neighbour's mask would stretch the box over them.
     let roi = person.detection.roi;
     let half = 0.5 * f64::from(roi.size) * std::f64::consts::SQRT_2;
     let (cx, cy) = (f64::from(roi.cx), f64::from(roi.cy));
-    let x_lo = (cx - half).max(0.0);
-    let x_hi = (cx + half).min(f64::from(width));
-    let y_lo = (cy - half).max(0.0);
-    let y_hi = (cy + half).min(f64::from(height));
+    let mut bounds = [cx - half, cy - half, cx + half, cy + half];
+    if let Some([x0, y0, x1, y1]) = ext {
+        let reach = BOX_MASK_REACH * (x1 - x0).max(y1 - y0);
+        bounds = [
+            bounds[0].max(x0 - reach),
+            bounds[1].max(y0 - reach),
+            bounds[2].min(x1 + reach),
+            bounds[3].min(y1 + reach),
+        ];
+    }
+    let x_lo = bounds[0].max(0.0);
+    let x_hi = bounds[2].min(f64::from(width));
+    let y_lo = bounds[1].max(0.0);
+    let y_hi = bounds[3].min(f64::from(height));
     if x_hi > x_lo && y_hi > y_lo {
         for j in 0..=MASK_GRID {
             let y = y_lo + (y_hi - y_lo) * j as f64 / MASK_GRID as f64;
             for i in 0..=MASK_GRID {
                 let x = x_lo + (x_hi - x_lo) * i as f64 / MASK_GRID as f64;
                 if person.mask_at(x as f32, y as f32) >= MASK_THRESHOLD {
-                    add(x, y);
+                    grow(&mut ext, x, y);
                 }
             }
         }
     }
     let legs_seen = LEGS[..8].iter().any(|&i| seen[i]);
     if !legs_seen && roi.size.is_finite() && roi.size > 0.0 {
-        // Body radius = ROI side / 2.5 (the detector's 1.25 scale on the diameter).
+        // Body radius = ROI side / 2.5 (the detector's 1.25 scale on the diameter),
+        // along the body's axis (the crop is turned so that it points up): a
+        // square around the hips would take in the people beside them.
         let r = f64::from(roi.size) / 2.5;
-        add(cx - r, cy - r);
-        add(cx + r, cy + r);
+        let (dx, dy) = (
+            r * f64::from(roi.rotation.sin()),
+            -r * f64::from(roi.rotation.cos()),
+        );
+        grow(&mut ext, cx + dx, cy + dy);
+        grow(&mut ext, cx - dx, cy - dy);
     }
     let [x0, y0, x1, y1] = ext?;
     (x1 > x0 && y1 > y0).then_some(PersonBox::new(x0, y0, x1 - x0, y1 - y0))
+}
+
+/// `ext` (x0, y0, x1, y1) grown to hold (x, y).
+fn grow(ext: &mut Option<[f64; 4]>, x: f64, y: f64) {
+    *ext = Some(match *ext {
+        None => [x, y, x, y],
+        Some([x0, y0, x1, y1]) => [x0.min(x), y0.min(y), x1.max(x), y1.max(y)],
+    });
 }
 
 /// The index of the chosen person among `boxes` (left to right), or None.
@@ -456,6 +480,34 @@ mod tests {
             .map(|i| if i / side < side / 2 { 10.0 } else { -10.0 })
             .collect();
         crate::test_person::person(landmarks, roi, &logits, side)
+    }
+
+    #[test]
+    fn the_box_takes_no_neighbour_from_the_mask() {
+        // The mask covers the whole upper half, as when the landmark model
+        // segments the people beside the person too; the landmarks are a line at
+        // x = 50 from y = 10 to 90.
+        let p = person_with(standing());
+        let b = body_box(&p, 100, 100).expect("a box");
+        let reach = BOX_MASK_REACH * 80.0;
+        assert!(
+            b.x >= 50.0 - reach - 1.0 && b.x + b.w <= 50.0 + reach + 1.0,
+            "{b:?}"
+        );
+        assert!(
+            b.w > 2.0 * reach - 2.0,
+            "the mask near the landmarks counts: {b:?}"
+        );
+        assert!(b.y <= 10.0 && b.y + b.h >= 90.0, "{b:?}");
+        // Legs not seen: the box grows along the body (the crop's up), not into
+        // a square around the hips.
+        let mut l = standing();
+        for i in LEGS {
+            l[i].visibility = 0.0;
+        }
+        let b = body_box(&person_with(l), 100, 100).expect("a box");
+        assert!(b.y <= 10.0 && b.y + b.h >= 90.0, "{b:?}");
+        assert!(b.w < 0.5 * b.h, "{b:?}");
     }
 
     #[test]

@@ -71,6 +71,8 @@ impl Pipeline {
                 };
                 let mut o = self.reconstruct_person(photo, &people, i, opts, outputs, preview)?;
                 o.times.detector_ms = pose_times.detector_ms;
+                o.times.movenet_ms = pose_times.movenet_ms;
+                o.times.movenet_runs = pose_times.movenet_runs;
                 o.times.landmarks_ms = pose_times.landmarks_ms;
                 o.times.detector_runs = pose_times.detector_runs;
                 o.times.landmark_runs = pose_times.landmark_runs;

@@ -95,8 +95,9 @@ pub struct Timing {
     pub median_s: f64,
     pub min_s: f64,
     pub max_s: f64,
-    /// Mean detector and landmark-model time per photo, milliseconds.
+    /// Mean detector, MoveNet and landmark-model time per photo, milliseconds.
     pub detector_ms: f64,
+    pub movenet_ms: f64,
     pub landmarks_ms: f64,
 }
 
@@ -149,6 +150,12 @@ fn clipped(b: [f32; 4], width: f64, height: f64) -> Option<PersonBox> {
 /// The IoU of a found box with a true person: the better of what shows of them
 /// and their whole body, clipped to the photo.
 pub fn match_iou(found: &PersonBox, truth: &GroupPerson, width: f64, height: f64) -> f64 {
+    // What lies outside the photo cannot be checked: the box of a person cut
+    // off by the frame grows past it to the whole body.
+    let b = found.to_array().map(|v| v as f32);
+    let Some(found) = clipped(b, width, height) else {
+        return 0.0;
+    };
     [truth.box_visible, Some(truth.box_full)]
         .into_iter()
         .flatten()
@@ -241,8 +248,11 @@ pub fn crowding(
     c
 }
 
+/// Whether a true person is of a kind.
+type IsKind = fn(&GroupPerson) -> bool;
+
 /// The kinds of true people recall is broken down by.
-const KINDS: [(&str, fn(&GroupPerson) -> bool); 6] = [
+const KINDS: [(&str, IsKind); 6] = [
     ("facing the camera", |p| !p.facing_away),
     ("facing away", |p| p.facing_away),
     ("small", GroupPerson::is_small),
@@ -277,7 +287,7 @@ pub fn evaluate_people(
     let (mut people, mut ignored, mut returned, mut found_n) = (0u64, 0u64, 0u64, 0u64);
     let (mut duplicates, mut false_positives) = (0u64, 0u64);
     let mut seconds = Vec::with_capacity(n as usize);
-    let (mut detector_ms, mut landmarks_ms) = (0.0, 0.0);
+    let (mut detector_ms, mut movenet_ms, mut landmarks_ms) = (0.0, 0.0, 0.0);
     let mut crowd_total = Crowding::default();
     for i in 0..n {
         let s = reader.get(i).map_err(bad)?;
@@ -298,6 +308,7 @@ pub fn evaluate_people(
             })?;
         seconds.push(t.elapsed().as_secs_f64());
         detector_ms += times.detector_ms;
+        movenet_ms += times.movenet_ms;
         landmarks_ms += times.landmarks_ms;
         let boxes: Vec<PersonBox> = found.iter().map(|(_, b)| *b).collect();
         let m = match_photo(&s.meta.people, &boxes, f64::from(w), f64::from(h));
@@ -352,6 +363,7 @@ pub fn evaluate_people(
             min_s: sorted[0],
             max_s: sorted[sorted.len() - 1],
             detector_ms: detector_ms / n as f64,
+            movenet_ms: movenet_ms / n as f64,
             landmarks_ms: landmarks_ms / n as f64,
         },
         crowding: crowd_total,

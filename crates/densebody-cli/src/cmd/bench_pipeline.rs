@@ -85,10 +85,16 @@ fn reference(pose_dir: &Path, threads: usize) -> Result<serde_json::Value, Strin
             venv.is_file().then_some(venv)
         })
         .unwrap_or_else(|| PathBuf::from("python3"));
+    // MoveNet too when it is in the folder (the search then runs it).
+    let models = if pose_dir.join(densebody_pose::MOVENET_FILE).is_file() {
+        "detector,landmarks,movenet"
+    } else {
+        "detector,landmarks"
+    };
     let out = Command::new(&python)
         .arg(&script)
         .arg(pose_dir)
-        .args(["--threads", &threads.to_string()])
+        .args(["--threads", &threads.to_string(), "--models", models])
         .output()
         .map_err(|e| format!("cannot run {}: {e}", python.display()))?;
     let text = String::from_utf8_lossy(&out.stdout);
@@ -190,6 +196,7 @@ pub fn run(a: PipelineBenchArgs) -> anyhow::Result<()> {
     // one ONNX Runtime run of the same file.
     let runs = |name: &str| match name {
         "detector" => cold.detector_runs,
+        "movenet" => cold.movenet_runs,
         "landmarks" => cold.landmark_runs,
         _ => 0,
     };
@@ -217,6 +224,8 @@ pub fn run(a: PipelineBenchArgs) -> anyhow::Result<()> {
             "detector_runs": cold.detector_runs,
             "landmark_runs": cold.landmark_runs,
             "detector_ms_per_run": per_run("detector"),
+            "movenet_runs": cold.movenet_runs,
+            "movenet_ms_per_run": per_run("movenet"),
             "landmarks_ms_per_run": per_run("landmarks"),
         });
         if let Some(r) = &reference {
@@ -270,10 +279,11 @@ pub fn run(a: PipelineBenchArgs) -> anyhow::Result<()> {
     }
     match &reference {
         Some(Ok(r)) => println!(
-            "reference: onnxruntime {} on {} thread(s), one run of the same ONNX file; ours: densebody-pose's runtime on {pose_threads} thread(s), {} detector and {} landmark runs per photo (the ratio divides by them)",
+            "reference: onnxruntime {} on {} thread(s), one run of the same ONNX file; ours: densebody-pose's runtime on {pose_threads} thread(s), {} detector, {} MoveNet and {} landmark runs per photo (the ratio divides by them)",
             r["onnxruntime"].as_str().unwrap_or("?"),
             r["threads"],
             cold.detector_runs,
+            cold.movenet_runs,
             cold.landmark_runs
         ),
         Some(Err(e)) => println!("reference not run: {e}"),

@@ -368,8 +368,8 @@ fn print_people(r: &PeopleReport) {
     }
     let t = r.time;
     println!(
-        "time per photo: mean {:.3} s, median {:.3} s, min {:.3} s, max {:.3} s (detector {:.0} ms, landmarks {:.0} ms)",
-        t.mean_s, t.median_s, t.min_s, t.max_s, t.detector_ms, t.landmarks_ms
+        "time per photo: mean {:.3} s, median {:.3} s, min {:.3} s, max {:.3} s (detector {:.0} ms, MoveNet {:.0} ms, landmarks {:.0} ms)",
+        t.mean_s, t.median_s, t.min_s, t.max_s, t.detector_ms, t.movenet_ms, t.landmarks_ms
     );
     let c = r.crowding;
     println!(
