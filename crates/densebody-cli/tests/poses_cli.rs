@@ -189,6 +189,27 @@ fn lift_coco_writes_a_corpus_synth_reads_and_refuses_bad_input() {
         s(&bad_prior),
     ])
     .expect(BAD_INPUT, &["prior.safetensors"]);
+    run(&[
+        "poses",
+        "lift-coco",
+        s(&labels),
+        "-o",
+        s(&tmp.join("o6")),
+        "--prior-weight",
+        "0",
+    ])
+    .expect(USAGE, &["--prior-weight"]);
+    // Parts lifted at another prior weight are not reused.
+    run(&[
+        "poses",
+        "lift-coco",
+        s(&labels),
+        "-o",
+        s(&out),
+        "--prior-weight",
+        "3",
+    ])
+    .expect(BAD_INPUT, &["another pose prior"]);
     assert!(!tmp.join("o5").exists());
     let _ = std::fs::remove_dir_all(&tmp);
 }

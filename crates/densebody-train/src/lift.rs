@@ -339,9 +339,14 @@ impl<'a> Lifter<'a> {
         &self.opts
     }
 
-    /// What the lifts depend on besides the options: the pose prior's own
-    /// description (what it was learned from), or "none". Parts and the manifest
-    /// record it, so lifts made with another prior are never mixed.
+    /// The pose prior's weight in the fit. With [`Lifter::prior_source`] it is what
+    /// the lifts depend on besides the options: parts and the manifest record both,
+    /// so lifts made with another prior are never mixed.
+    pub fn prior_weight(&self) -> f32 {
+        self.fit.prior_weight
+    }
+
+    /// The pose prior's own description (what it was learned from), or "none".
     pub fn prior_source(&self) -> String {
         self.fit
             .pose_prior

@@ -90,6 +90,10 @@ struct LiftArgs {
     /// shipped one (docs/poses.md).
     #[arg(long, value_name = "FILE")]
     prior: Option<PathBuf>,
+    /// The prior's weight as a multiple of the pipeline's (more trusts the prior
+    /// over the labels: fewer depth errors, more lifts rejected on reprojection).
+    #[arg(long, value_name = "X", default_value_t = 1.0)]
+    prior_weight: f32,
     /// Worker threads (0: all cores).
     #[arg(long, default_value_t = 0)]
     jobs: usize,
@@ -162,14 +166,15 @@ fn lift_coco(a: LiftArgs) -> anyhow::Result<()> {
     let reg = LandmarkRegressor::load(&dir.join(REGRESSOR_FILE), &model).map_err(bad_input)?;
     let prior_path = a.prior.unwrap_or_else(|| dir.join(POSE_PRIOR_FILE));
     let prior = PosePrior::load(&prior_path, &fm).map_err(bad_input)?;
-    let lifter = Lifter::new(
-        &model,
-        &fm,
-        &reg,
-        guided_options(Some(Arc::new(prior))),
-        opts,
-    )
-    .map_err(exit::train)?;
+    if !(a.prior_weight.is_finite() && a.prior_weight > 0.0) {
+        return Err(usage(format!(
+            "--prior-weight {}: must be a positive number",
+            a.prior_weight
+        )));
+    }
+    let mut fit = guided_options(Some(Arc::new(prior)));
+    fit.prior_weight *= a.prior_weight;
+    let lifter = Lifter::new(&model, &fm, &reg, fit, opts).map_err(exit::train)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(a.jobs)
         .build()

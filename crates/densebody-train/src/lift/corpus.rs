@@ -152,7 +152,11 @@ pub fn lift_labels(
     let parts = parts_dir(out);
     std::fs::create_dir_all(&parts).map_err(|e| write_err(&parts, e))?;
     let opts_path = parts.join("options.json");
-    let run = json!({"options": lifter.options(), "prior": lifter.prior_source()});
+    let run = json!({
+        "options": lifter.options(),
+        "prior": lifter.prior_source(),
+        "prior_weight": lifter.prior_weight(),
+    });
     let opts_json =
         serde_json::to_vec_pretty(&run).map_err(|e| TrainError::Options(e.to_string()))?;
     match std::fs::read(&opts_path) {
@@ -251,6 +255,7 @@ fn write_corpus(
         "what": "COCO 2017 person keypoints (2D) lifted to 3D poses of the fitting rig by the keypoint fit",
         "options": lifter.options(),
         "prior": lifter.prior_source(),
+        "prior_weight": lifter.prior_weight(),
         "counts": summary.splits,
         "clips": clips,
     });
