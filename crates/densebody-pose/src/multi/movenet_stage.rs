@@ -103,7 +103,7 @@ const WINDOW_OVERLAP: f32 = 1.0 / 3.0;
 /// `max`: squares of the photo's shorter side along its longer one (a wide
 /// photo's people at 1.5x the letterbox's scale and more), then, budget
 /// permitting, a grid of squares of 0.6 of that side. Each level overlaps by
-/// [`WINDOW_OVERLAP`]; a level that does not fit in what is left of `max` is
+/// a third (`WINDOW_OVERLAP`); a level that does not fit in what is left of `max` is
 /// left out. MoveNet's input is 256 pixels: a person under a fifth of a
 /// landscape photo's height is some 30 pixels tall in the letterbox, where it
 /// misses most of them.
