@@ -1,6 +1,7 @@
+use super::windows::levels;
 use super::*;
 use crate::landmarks::{project, CropLandmark};
-use crate::CropMask;
+use crate::{CropMask, NUM_LANDMARKS};
 
 fn win(x: u32, y: u32, width: u32, height: u32) -> Window {
     Window {
