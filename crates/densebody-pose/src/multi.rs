@@ -386,31 +386,14 @@ impl PoseModel {
                 seen.sort_unstable();
                 seen.dedup();
                 let support = seen.len();
-                // False for NaN too.
-                let upright = normalize_radians(det.roi.rotation).abs() <= opts.max_tilt;
                 let verdict = if det.score < min_tile_score {
                     Verdict::WeakScore
                 } else if checked.iter().any(|r| same_region(r, &det.roi)) {
                     Verdict::SameRegion
                 } else if support < opts.min_support {
                     Verdict::Unsupported
-                } else if !upright {
-                    Verdict::Tilted
-                } else if s.landmark_runs >= opts.max_landmark_runs {
-                    Verdict::OverBudget
                 } else {
-                    checked.push(det.roi);
-                    match self.check(photo, det, &mut s, |p| {
-                        kept.iter().any(|(k, _)| same_person(k, p, w, h))
-                    })? {
-                        Ok((p, _)) if !plausible(&p) => Verdict::Implausible,
-                        Ok((p, own)) => {
-                            checked.push(own);
-                            kept.push((p, own));
-                            Verdict::Person
-                        }
-                        Err(v) => v,
-                    }
+                    self.confirm(photo, det, opts, &mut s, &mut kept, &mut checked)?
                 };
                 if det.score < min_tile_score {
                     // Weak groups are many and say little; not listed.
@@ -436,6 +419,44 @@ impl PoseModel {
 
     /// One landmark run on a candidate: the person and the model's own crop, or
     /// why not (no pose, or `duplicate` says it is someone already kept).
+    /// The checks a candidate from the windows or from MoveNet takes once it is
+    /// in a region not yet checked: upright, within the landmark budget, a pose
+    /// in its crop, not someone already found, plausible landmarks. A person
+    /// found joins `kept`; every crop checked joins `checked`.
+    fn confirm(
+        &self,
+        photo: &RgbImage,
+        det: &Detection,
+        opts: &DetectOptions,
+        s: &mut Search,
+        kept: &mut Vec<(Person, Roi)>,
+        checked: &mut Vec<Roi>,
+    ) -> Result<Verdict, PoseError> {
+        let (w, h) = photo.dimensions();
+        // False for NaN too.
+        let upright = normalize_radians(det.roi.rotation).abs() <= opts.max_tilt;
+        if !upright {
+            return Ok(Verdict::Tilted);
+        }
+        if s.landmark_runs >= opts.max_landmark_runs {
+            return Ok(Verdict::OverBudget);
+        }
+        checked.push(det.roi);
+        Ok(
+            match self.check(photo, det, s, |p| {
+                kept.iter().any(|(k, _)| same_person(k, p, w, h))
+            })? {
+                Ok((p, _)) if !plausible(&p) => Verdict::Implausible,
+                Ok((p, own)) => {
+                    checked.push(own);
+                    kept.push((p, own));
+                    Verdict::Person
+                }
+                Err(v) => v,
+            },
+        )
+    }
+
     fn check(
         &self,
         photo: &RgbImage,

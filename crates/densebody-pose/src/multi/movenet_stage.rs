@@ -2,10 +2,10 @@
 //! window candidates (upright, a pose in the crop, plausible landmarks, not
 //! someone already found).
 
-use super::{ms_since, plausible, same_person, same_region, threshold, Candidate, Search};
+use super::{ms_since, same_region, threshold, Candidate, Search};
 use super::{DetectOptions, Source, Verdict};
 use crate::movenet::{movenet_detection, MIN_KEYPOINT_SCORE};
-use crate::roi::{normalize_radians, Roi};
+use crate::roi::Roi;
 use crate::{Person, PoseError, PoseModel};
 use image::RgbImage;
 use std::time::Instant;
@@ -61,27 +61,10 @@ impl PoseModel {
                 });
                 continue;
             };
-            // False for NaN too.
-            let upright = normalize_radians(det.roi.rotation).abs() <= opts.max_tilt;
             let verdict = if checked.iter().any(|r| same_region(r, &det.roi)) {
                 Verdict::SameRegion
-            } else if !upright {
-                Verdict::Tilted
-            } else if s.landmark_runs >= opts.max_landmark_runs {
-                Verdict::OverBudget
             } else {
-                checked.push(det.roi);
-                match self.check(photo, &det, s, |q| {
-                    kept.iter().any(|(k, _)| same_person(k, q, w, h))
-                })? {
-                    Ok((q, _)) if !plausible(&q) => Verdict::Implausible,
-                    Ok((q, own)) => {
-                        checked.push(own);
-                        kept.push((q, own));
-                        Verdict::Person
-                    }
-                    Err(v) => v,
-                }
+                self.confirm(photo, &det, opts, s, kept, checked)?
             };
             s.candidates.push(Candidate {
                 detection: det,
