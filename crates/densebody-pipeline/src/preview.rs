@@ -288,6 +288,11 @@ pub fn write_preview(
         crop,
         landmarks,
     );
+    write_png(path, &img)
+}
+
+/// Encodes `img` as PNG and writes it to `path` (temp file + rename).
+fn write_png(path: &Path, img: &RgbImage) -> Result<()> {
     let mut bytes = Vec::new();
     img.write_to(
         &mut std::io::Cursor::new(&mut bytes),

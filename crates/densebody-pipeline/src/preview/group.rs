@@ -12,7 +12,7 @@ use super::{
     draw_disc, draw_line, draw_outline, draw_skeleton, silhouette, Mark, LANDMARK, LANDMARK_BONES,
     LANDMARK_UNSEEN, MAX_SIDE,
 };
-use crate::error::{PipelineError, Result};
+use crate::error::Result;
 
 /// One person to draw: their index, fit, crop and the pose model's landmarks.
 pub struct GroupMember<'a> {
@@ -144,14 +144,7 @@ pub fn write_group_preview(
     faces: &[[u32; 3]],
     members: &[GroupMember],
 ) -> Result<()> {
-    let img = draw_group_preview(photo, faces, members);
-    let mut bytes = Vec::new();
-    img.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Png,
-    )
-    .map_err(|e| PipelineError::failed(format!("cannot encode preview {}", path.display()), e))?;
-    crate::staging::write_atomic(path, &bytes)
+    super::write_png(path, &draw_group_preview(photo, faces, members))
 }
 
 #[cfg(test)]
